@@ -96,7 +96,7 @@ TASKS: dict[str, KitchenTask] = {
         "bottom burner", "turn the stove top knob", 70, "knob2_site", "kitchen_knob1_on-v3"
     ),
     "open_door": KitchenTask(
-        "hinge cabinet", "open the left door", 80, "hinge_site2", "kitchen_ldoor_open-v3"
+        "hinge cabinet", "open the left door", 100, "hinge_site2", "kitchen_ldoor_open-v3"
     ),
     "flip_switch": KitchenTask(
         "light switch", "turn on the light", 50, "light_site", "kitchen_light_on-v3"

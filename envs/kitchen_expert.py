@@ -7,6 +7,13 @@ turned into a Cartesian velocity, mapped to arm joint velocities with damped lea
 MuJoCo Jacobians of the ``end_effector`` site, scaled to the env's ``[-1, 1]`` action (2 rad/s) and
 perturbed with small seeded Gaussian noise.
 
+The hinge-cabinet door needs more than that: its handle bar is reachable only in a posture far from
+the start (base turned ~100°, wrist near its limit), and it slips out of a front grasp when pulled.
+That plan first moves in joint space to an inverse-kinematics solution of the pre-grasp pose, then
+tracks the point between the finger pads exactly (each step solves the pose IK on a scratch copy of
+the simulator state) with gravity feed-forward, and grasps the bar from the side so that the pull
+presses on a finger instead of relying on friction.
+
 ``KitchenExpert(env, seed)`` is a TorchRL-style policy: ``expert(td)`` writes ``"action"``;
 ``env.rollout(T, expert)`` records a demonstration.
 """
@@ -49,11 +56,23 @@ def _rot_about(p: np.ndarray, anchor: np.ndarray, axis: np.ndarray, angle: float
 @dataclass
 class _Phase:
     """target(s) -> (position [3], rotation [3,3] relative to start, gripper +1 open / -1 close);
-    done(s) -> bool ends the phase; max_steps bounds it."""
+    done(s) -> bool ends the phase; max_steps bounds it.
+
+    ``joint=True``: move in joint space to an IK solution of the target (solved once, when the phase
+    starts); the phase ends when every joint is within ``_JOINT_TOL`` of it."""
 
     target: Callable
     done: Callable
     max_steps: int
+    joint: bool = False
+    q_goal: np.ndarray | None = None
+
+
+# joint-space moves end within this many rad of the goal on every joint
+_JOINT_TOL = 0.05
+# velocity per unit action of the arm joints: joints 1-4 (servo kp 870, damping 100) and 5-7
+# (kp 120, damping 10) turn at about 139 a / 100 and 19.2 a / 10 rad/s
+_JOINT_SPEED = np.array([1.39, 1.39, 1.39, 1.39, 1.92, 1.92, 1.92])
 
 
 class KitchenExpert:
@@ -67,10 +86,17 @@ class KitchenExpert:
         self.noise = float(noise)
         self.rng = np.random.default_rng(seed)
         self._ee = self.m.site("end_effector").id
-        self._limits = env._gym.robot_env.robot_pos_bound[:7].copy()
+        # the joint range the servos can reach: the robot's bounds within the actuators' ctrlrange
+        bound, ctrl = env._gym.robot_env.robot_pos_bound[:7], self.m.actuator_ctrlrange[:7]
+        self._limits = np.stack([np.maximum(bound[:, 0], ctrl[:, 0]), np.minimum(bound[:, 1], ctrl[:, 1])], 1)
+        self._kp = self.m.actuator_gainprm[:7, 0].copy()
+        m = self.m
+        self._pads = [g for g in range(m.ngeom) if m.geom_contype[g] and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
+                      and m.body(m.geom_bodyid[g]).name.endswith(("leftfinger", "rightfinger"))]
+        self._scratch = mujoco.MjData(m)
         self._q_nom = np.array([0.0, -0.9, 0.0, -2.2, 0.0, 1.6, 0.8])
         self.null_gain = 0.5
-        self.door_step, self.door_dz, self.door_follow, self.door_tilt, self.door_yaw = 0.2, -0.07, 0.5, 0.6, 0.0
+        self.door_yaw, self.door_pitch, self.door_dz = 0.55, 0.5, -0.06
         self.reset()
 
     # -- state accessors ------------------------------------------------------------------------
@@ -79,6 +105,11 @@ class KitchenExpert:
 
     def ee(self) -> np.ndarray:
         return self.d.site_xpos[self._ee].copy()
+
+    def tip(self, d: mujoco.MjData | None = None) -> np.ndarray:
+        """The point between the finger pads [3] (what a grasp closes on)."""
+        d = self.d if d is None else d
+        return d.geom_xpos[self._pads].mean(0)
 
     def qpos(self, joint: str) -> float:
         return float(self.d.joint(joint).qpos[0])
@@ -92,6 +123,9 @@ class KitchenExpert:
         self.k = 0
         self.steps_in_phase = 0
         self.R0 = self.d.site_xmat[self._ee].reshape(3, 3).copy()
+        # the door plan targets the finger pads (tip) with the exact controller; the others the
+        # end-effector site with the velocity controller
+        self.precise = self.env.task_name == "open_door"
         self.phases = getattr(self, f"_plan_{self.env.task_name}")()
 
     # -- control --------------------------------------------------------------------------------
@@ -131,19 +165,88 @@ class KitchenExpert:
             free &= ~bad
         return dq
 
+    def _gravity(self) -> np.ndarray:
+        """Arm action [7] whose servo torque holds the arm against gravity (the servo target is the
+        measured position + 2 a dt, so a = bias torque / (kp 2 dt))."""
+        return self.d.qfrc_bias[:7] / (self._kp * 2 * _DT)
+
+    def _solve_pose(self, tip: np.ndarray, R: np.ndarray, iters: int = 300, margin: float = 0.05) -> np.ndarray:
+        """Joint positions [7] that put ``tip()`` at ``tip`` with hand orientation ``R``: damped least
+        squares on the scratch copy from the current posture, ``margin`` rad inside the joint limits.
+        Many small iterations (``iters`` > 10) find a posture; a few full ones track a small step."""
+        m, d = self.m, self._scratch
+        d.qpos[:] = self.d.qpos
+        lo, hi = self._limits[:, 0] + margin, self._limits[:, 1] - margin
+        rate, damping = (0.3, 1e-3) if iters > 10 else (1.0, 1e-4)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        quat, w = np.zeros(4), np.zeros(3)
+        for _ in range(iters):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            p = self.tip(d)
+            mujoco.mj_jac(m, d, jacp, jacr, p, m.site_bodyid[self._ee])
+            mujoco.mju_mat2Quat(quat, (R @ d.site_xmat[self._ee].reshape(3, 3).T).reshape(-1))
+            mujoco.mju_quat2Vel(w, quat, 1.0)
+            err = np.concatenate([tip - p, w])
+            J = np.vstack([jacp[:, :7], jacr[:, :7]])
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+            d.qpos[:7] = np.clip(d.qpos[:7] + rate * dq, lo, hi)
+        return d.qpos[:7].copy()
+
+    def _ik_tip(self, pos: np.ndarray, rot: np.ndarray, speed: float = 0.5, turn: float = 1.0) -> np.ndarray:
+        """Arm action [7] that moves ``tip()`` towards ``pos`` (at most ``speed`` m/s) and the hand
+        towards ``rot @ R0`` (at most ``turn`` rad/s): the joint step is solved exactly for the
+        clamped pose, with gravity feed-forward."""
+        cur = self.tip()
+        step = pos - cur
+        n = np.linalg.norm(step)
+        if n > speed * _DT:
+            step *= speed * _DT / n
+        R_cur = self.d.site_xmat[self._ee].reshape(3, 3)
+        quat, w = np.zeros(4), np.zeros(3)
+        mujoco.mju_mat2Quat(quat, ((rot @ self.R0) @ R_cur.T).reshape(-1))
+        mujoco.mju_quat2Vel(w, quat, 1.0)
+        angle = np.linalg.norm(w)
+        R_goal = _rot(w / angle, min(angle, turn * _DT)) @ R_cur if angle > 1e-9 else R_cur
+        q = self._solve_pose(cur + step, R_goal, iters=4, margin=0.02)
+        a = (q - self.d.qpos[:7]) / _DT / _JOINT_SPEED
+        peak = np.abs(a).max()
+        if peak > 0.9:  # keep the direction of the joint step
+            a *= 0.9 / peak
+        return a + self._gravity()
+
+    def _joint_move(self, ph: _Phase) -> np.ndarray:
+        """Arm action [7] towards the phase's IK solution (joint speed ≤ 1.2 rad/s)."""
+        v = (ph.q_goal - self.d.qpos[:7]) / _DT * 0.5
+        v *= min(1.0, 1.2 / np.abs(v).max())
+        return v / _JOINT_SPEED + self._gravity()
+
+    def _joint_done(self, ph: _Phase) -> bool:
+        if ph.q_goal is None:  # first step of the phase: solve for the goal posture
+            pos, rot, _ = ph.target(self)
+            ph.q_goal = self._solve_pose(pos, rot @ self.R0)
+        return bool(np.abs(ph.q_goal - self.d.qpos[:7]).max() < _JOINT_TOL)
+
     def action(self) -> np.ndarray:
         """The next action (float64 [9] in [-1, 1]) for the current simulator state."""
         while self.k < len(self.phases) - 1:
             ph = self.phases[self.k]
-            if ph.done(self) or self.steps_in_phase >= ph.max_steps:
+            done = self._joint_done(ph) if ph.joint else ph.done(self)
+            if done or self.steps_in_phase >= ph.max_steps:
                 self.k += 1
                 self.steps_in_phase = 0
             else:
                 break
-        pos, rot, grip = self.phases[self.k].target(self)
+        ph = self.phases[self.k]
+        pos, rot, grip = ph.target(self)
         self.steps_in_phase += 1
         a = np.zeros(9)
-        a[:7] = self._ik(pos, rot) / _ACT_SCALE
+        if ph.joint:
+            a[:7] = self._joint_move(ph)
+        elif self.precise:
+            a[:7] = self._ik_tip(pos, rot)
+        else:
+            a[:7] = self._ik(pos, rot) / _ACT_SCALE
         a[7:] = grip
         a[:7] += self.rng.normal(0.0, self.noise, size=7)
         return np.clip(a, -1.0, 1.0)
@@ -239,7 +342,32 @@ class KitchenExpert:
         return self._plan_hinge("microhandle_site", "microwave", -0.2, (0.0, 0.0, 0.0), 0.5)
 
     def _plan_open_door(self):
-        # the hinge-cabinet bar (z 2.44-2.76 m) is at the edge of the arm's reach: the hand is pitched
-        # up to grasp it; this plan opens the door only partly (see docs/kitchen.md)
-        return self._plan_hinge("hinge_site2", "right_hinge_cabinet", self.door_step, (0.0, 0.0, self.door_dz),
-                                self.door_follow, self.door_tilt, self.door_yaw)
+        """Side grasp of the hinge-cabinet handle bar (vertical, z 2.44-2.76 m): fingers pointing left,
+        forwards and up (yaw ``door_yaw`` from +y towards -x, pitch ``door_pitch``), closing
+        horizontally across the bar, so that one finger sits between bar and door and the pull presses
+        on it. The hand keeps its orientation while the bar turns inside the grasp (the bar is a
+        cylinder about a vertical axis, parallel to the hinge)."""
+        joint = "right_hinge_cabinet"
+        anchor = self.d.joint(joint).xanchor.copy()
+        up = np.array([0.0, 0.0, 1.0])
+        yaw, pitch = self.door_yaw, self.door_pitch
+        along = np.array([-np.sin(yaw) * np.cos(pitch), np.cos(yaw) * np.cos(pitch), np.sin(pitch)])
+        across = -np.cross(up, along)
+        across /= np.linalg.norm(across)
+        R = np.stack([np.cross(across, along), across, along], 1) @ self.R0.T  # relative to the start
+        door = lambda s: _rot(up, s.qpos(joint))  # noqa: E731
+        grasp = lambda s: s.site("hinge_site2") + np.array([0.0, 0.0, self.door_dz])  # noqa: E731
+        # pre-grasp: the fingers 10 cm back along themselves (the bar then slides in between them),
+        # reached from 5 cm nearer the robot
+        pre = lambda s: grasp(s) - door(s) @ (0.10 * along)  # noqa: E731
+        pre_near = lambda s: pre(s) - np.array([0.0, 0.05, 0.0])  # noqa: E731
+        near = lambda p, tol: (lambda s: bool(np.linalg.norm(s.tip() - p(s)) < tol))  # noqa: E731
+        return [
+            _Phase(lambda s: (pre_near(s), R, 1.0), lambda s: False, 50, joint=True),
+            _Phase(lambda s: (pre_near(s), R, 1.0), near(pre_near, 0.02), 10),
+            _Phase(lambda s: (pre(s), R, 1.0), near(pre, 0.02), 10),
+            _Phase(lambda s: (grasp(s), R, 1.0), near(grasp, 0.01), 20),
+            _Phase(lambda s: (grasp(s), R, -1.0), lambda s: False, 4),
+            # pull the bar along its arc about the hinge, 0.1 rad ahead
+            _Phase(lambda s: (_rot_about(grasp(s), anchor, up, 0.1), R, -1.0), lambda s: False, 10**6),
+        ]

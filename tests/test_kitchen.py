@@ -20,7 +20,6 @@ from lavaman_rl.envs.kitchen import TASKS, KitchenEnv, image_key
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
-WORKING = ["turn_knob", "flip_switch", "open_microwave", "slide_door"]
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +52,7 @@ def test_env_specs_and_step():
         KitchenEnv("slide_door", views=("top_cap",))
 
 
-@pytest.mark.parametrize("task", WORKING)
+@pytest.mark.parametrize("task", list(TASKS))
 def test_expert_succeeds(task):
     from lavaman_rl.data.kitchen_demos import TASKS_INDEX
     from lavaman_rl.envs.kitchen_expert import KitchenExpert

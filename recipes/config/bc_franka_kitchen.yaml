@@ -5,9 +5,7 @@
 #       bc.steps=20000 eval.episodes=50 pretrain.steps=2000           # full protocol
 # Re-running with the same `out` reuses the demos, the pretraining run and every finished BC run.
 out: runs/bc_franka_kitchen
-# open_door is left out of the default: its scripted expert cannot open the hinge cabinet far
-# enough (docs/kitchen.md); add it with R3M's demos (demos.r3m_root=...).
-tasks: [turn_knob, flip_switch, open_microwave, slide_door]
+tasks: [turn_knob, open_door, flip_switch, open_microwave, slide_door]
 views: [left_cap]            # full protocol: [left_cap, right_cap]
 seeds: [0]                   # full protocol: [0, 1, 2]
 backbone_ckpt: null          # save_lavaman directory (config.json + model.safetensors); null: quick kitchen pretraining
