@@ -261,23 +261,21 @@ class KitchenExpert:
     _I = np.eye(3)
     _Y = np.array([0.0, -1.0, 0.0])  # towards the robot
 
-    def _approach(self, site: str, offset, standoff: float = 0.12, grip: float = 1.0, rot=None, back=None,
+    def _approach(self, site: str, offset, standoff: float = 0.12, grip: float = 1.0,
                   pre_tol: float = 0.04, at_tol: float = 0.025):
-        """Two phases: stand off from (site + offset) along ``back`` (default: towards the robot), then
-        reach it, the hand rotated by ``rot`` from its start orientation."""
+        """Two phases: stand off from (site + offset) towards the robot, then reach it, the hand in
+        its start orientation."""
         off = np.asarray(offset, float)
-        R = self._I if rot is None else rot
-        back = self._Y if back is None else np.asarray(back, float)
-        pre = lambda s: s.site(site) + off + standoff * back  # noqa: E731
+        R = self._I
+        pre = lambda s: s.site(site) + off + standoff * self._Y  # noqa: E731
         at = lambda s: s.site(site) + off  # noqa: E731
         return [
             _Phase(lambda s: (pre(s), R, grip), lambda s: s.near(pre(s), pre_tol), 30),
             _Phase(lambda s: (at(s), R, grip), lambda s: s.near(at(s), at_tol), 10),
         ]
 
-    def _grasp(self, hold, rot=None):
-        R = self._I if rot is None else rot
-        return _Phase(lambda s: (hold(s), R, -1.0), lambda s: False, 4)
+    def _grasp(self, hold):
+        return _Phase(lambda s: (hold(s), self._I, -1.0), lambda s: False, 4)
 
     def _plan_slide_door(self):
         # push the handle of the sliding door to the right (+x)
@@ -317,29 +315,23 @@ class KitchenExpert:
         ph.append(_Phase(turn, lambda s: False, 10**6))
         return ph
 
-    def _plan_hinge(self, site, joint, step, offset, follow=0.0, tilt=0.0, yaw=0.0, back=None):
-        """Grasp the handle, then pull it along its arc about the hinge (``step`` rad ahead), the
-        hand turning by ``follow`` × the door angle; ``tilt`` pitches the hand up and ``yaw`` turns
-        it about the vertical (rad)."""
+    def _plan_open_microwave(self):
+        """Grasp the microwave handle, then pull it along its arc about the hinge (0.2 rad ahead), the
+        hand turning by half the door angle."""
+        site, joint, off = "microhandle_site", "microwave", np.zeros(3)
         anchor = self.d.joint(joint).xanchor.copy()
         axis = self.d.joint(joint).xaxis.copy()
-        off = np.asarray(offset, float)
-        T = _rot(np.array([0.0, 0.0, 1.0]), yaw) @ _rot(np.array([1.0, 0.0, 0.0]), tilt)
-        ph = self._approach(site, off, rot=T, back=back)
-        ph.append(self._grasp(lambda s: s.site(site) + off, T))
+        ph = self._approach(site, off)
+        ph.append(self._grasp(lambda s: s.site(site) + off))
 
         def pull(s):
             # move the grasp point along its own arc about the hinge (the handle stays in the hand)
-            a = s.qpos(joint)
-            p = _rot_about(s.ee(), anchor, axis, step)
+            p = _rot_about(s.ee(), anchor, axis, -0.2)
             p[2] = s.site(site)[2] + off[2]
-            return p, _rot(axis, follow * a) @ T, -1.0
+            return p, _rot(axis, 0.5 * s.qpos(joint)), -1.0
 
         ph.append(_Phase(pull, lambda s: False, 10**6))
         return ph
-
-    def _plan_open_microwave(self):
-        return self._plan_hinge("microhandle_site", "microwave", -0.2, (0.0, 0.0, 0.0), 0.5)
 
     def _plan_open_door(self):
         """Side grasp of the hinge-cabinet handle bar (vertical, z 2.44-2.76 m): fingers pointing left,

@@ -1,6 +1,6 @@
 """Franka Kitchen behaviour cloning on frozen LaVA-Man features (paper Table 3b, appendix "Franka Kitchen").
 
-    python recipes/bc_franka_kitchen.py                       # embedded default, ~20 min on 2 CPU cores
+    python recipes/bc_franka_kitchen.py                       # embedded default, ~15 min on 2 CPU cores
     python recipes/bc_franka_kitchen.py backbone_ckpt=DIR     # backbone from a save_lavaman directory
 
 Steps (each reused when ``out`` already holds it):
@@ -75,7 +75,8 @@ def get_backbone(cfg: DictConfig, store, out: Path):
     model_dir = out / "pretrain" / "model"
     if not (model_dir / "config.json").is_file():
         write_pairs(store, cfg, out / "pairs")
-        pcfg = PretrainConfig(preset=p.preset, text_encoder=p.text_encoder, batch_size=p.batch_size,
+        pcfg = PretrainConfig(preset=p.preset, text_encoder=p.text_encoder,
+                              model_overrides=dict(p.get("model_overrides") or {}), batch_size=p.batch_size,
                               base_lr=p.base_lr, total_steps=p.steps, warmup_steps=max(1, p.steps // 10),
                               seed=p.seed, eval_every=max(50, p.steps // 3), viz_every=max(50, p.steps // 3),
                               ckpt_every=max(50, p.steps // 3), eval_batches=2, threads=cfg.threads)

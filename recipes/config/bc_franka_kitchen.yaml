@@ -1,5 +1,5 @@
 # Franka Kitchen behaviour cloning on frozen LaVA-Man features (paper Table 3b; R3M's protocol).
-#   python recipes/bc_franka_kitchen.py                              # embedded default (~20 min, 2 CPU cores)
+#   python recipes/bc_franka_kitchen.py                              # embedded default (~15 min, 2 CPU cores)
 #   python recipes/bc_franka_kitchen.py backbone_ckpt=runs/pretrain/model   # a pretrained backbone
 #   python recipes/bc_franka_kitchen.py demos.per_task=25 views='[left_cap,right_cap]' seeds='[0,1,2]' \
 #       bc.steps=20000 eval.episodes=50 pretrain.steps=2000           # full protocol
@@ -17,7 +17,7 @@ threads: 2
 
 demos:
   root: null                 # DemoStore directory; null: ${out}/demos
-  per_task: 5                # full protocol: 25
+  per_task: 10               # full protocol: 25
   seed: 0
   noise: 0.05                # expert action noise std
   r3m_root: null             # local copy of R3M's final_paths_multiview_rb_200: imported instead of generated
@@ -25,7 +25,9 @@ demos:
 pretrain:                    # quick `tiny` goal-image pretraining on kitchen (start, goal, instruction) pairs
   preset: tiny
   text_encoder: minilm
-  steps: 100                 # ~3 s of CPU per step for `tiny` at 224 x 224, batch 8
+  steps: 400                 # ~0.3 s of CPU per step for `tiny` at 224 x 224, batch 8
+  model_overrides:           # LavaManConfig fields; the residual goal head starts from copying the start
+    goal_residual: true      # image (see docs/model.md), the CPU pretraining default
   batch_size: 8
   base_lr: 1.5e-3
   starts_per_demo: 4         # start frames per demo (first frame + evenly spaced ones); goal = last frame
@@ -38,7 +40,7 @@ bc:
   eval_every: 1000
 
 eval:
-  episodes: 5                # full protocol: 50
+  episodes: 10               # full protocol: 50
   record: 1                  # episodes of each run's final evaluation logged to rollouts.rrd
 
 hydra:
