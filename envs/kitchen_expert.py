@@ -93,6 +93,8 @@ class KitchenExpert:
         m = self.m
         self._pads = [g for g in range(m.ngeom) if m.geom_contype[g] and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
                       and m.body(m.geom_bodyid[g]).name.endswith(("leftfinger", "rightfinger"))]
+        if not self._pads:
+            raise RuntimeError("KitchenExpert: no finger-pad capsules (bodies *leftfinger / *rightfinger) in the model")
         self._scratch = mujoco.MjData(m)
         self._q_nom = np.array([0.0, -0.9, 0.0, -2.2, 0.0, 1.6, 0.8])
         self.null_gain = 0.5
@@ -217,8 +219,9 @@ class KitchenExpert:
 
     def _joint_move(self, ph: _Phase) -> np.ndarray:
         """Arm action [7] towards the phase's IK solution (joint speed ≤ 1.2 rad/s)."""
+        self._joint_done(ph)  # solves the goal posture if the phase has none yet
         v = (ph.q_goal - self.d.qpos[:7]) / _DT * 0.5
-        v *= min(1.0, 1.2 / np.abs(v).max())
+        v *= min(1.0, 1.2 / max(np.abs(v).max(), 1e-9))
         return v / _JOINT_SPEED + self._gravity()
 
     def _joint_done(self, ph: _Phase) -> bool:
