@@ -22,7 +22,6 @@ import time
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from lavaman_rl import keys
 from lavaman_rl.modules import make_lavaman
 from lavaman_rl.train.pretrain import make_batch, param_groups
 

@@ -14,7 +14,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from lavaman_rl import keys
-from .vit import CrossAttention, Mlp, PosEmbed, SelfAttention
+from .vit import CrossAttention, Mlp, PosEmbed, SelfAttention, grid_of
 
 
 class DecoderBlock(nn.Module):
@@ -58,7 +58,7 @@ class GoalDecoder(TensorDictModuleBase):
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         fused = td.get(keys.FUSED)
         hidden = td.get(keys.GOAL_MASK)
-        gh, gw = td.get(keys.OBS_IMAGE).shape[-2] // self.patch, td.get(keys.OBS_IMAGE).shape[-1] // self.patch
+        gh, gw = grid_of(td.get(keys.OBS_IMAGE), self.patch, "OBS_IMAGE")
         goal = self.goal_embed(td.get(keys.GOAL_TOKENS))
         pos = self.pos((gh, gw), goal).to(goal.dtype)
         x = torch.where(hidden[..., None], self.mask_token.to(goal.dtype), goal) + pos

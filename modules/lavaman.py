@@ -18,7 +18,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write
+from lavaman_rl.atomic import atomic_write, atomic_write_text
 
 from .decoder import GoalDecoder
 from .fusion import Fusion
@@ -98,8 +98,6 @@ class LavaMan(TensorDictSequential):
     ``INSTRUCTION`` (B strings), optional ``GOAL_IMAGE`` (absent → goal fully masked) and
     ``GOAL_MASK`` (used instead of sampling). Outputs: see DESIGN.md ``("lavaman", ...)`` keys.
     Pass a fresh tensordict per call: a ``GOAL_MASK`` left from a previous call is reused."""
-
-    PARTS = ("text", "masker", "encoder", "fusion", "decoder", "head")
 
     def __init__(self, config: LavaManConfig, text: TextEncoder, masker: GoalMasker, encoder: SiameseViT,
                  fusion: Fusion, decoder: GoalDecoder, head: GoalImageHead):
@@ -192,21 +190,19 @@ def encoder_fusion(model: LavaMan) -> TensorDictSequential:
     return TensorDictSequential(model.text, model.encoder, model.fusion)
 
 
-def _text_prefix(model: LavaMan) -> str:
-    return "module.0."
+# state-dict prefix of the frozen text tower (the first module of LavaMan), not saved
+_TEXT_PREFIX = "module.0."
 
 
 def save_lavaman(model: LavaMan, directory: str | os.PathLike) -> Path:
     """Writes ``model.safetensors`` (trainable network, without the frozen text tower) and
     ``config.json`` (the text encoder is referenced by its spec) atomically; returns the directory."""
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    prefix = _text_prefix(model)
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items() if not k.startswith(prefix)}
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items() if not k.startswith(_TEXT_PREFIX)}
     atomic_write(out / "model.safetensors", lambda p: save_file(state, p, metadata={"format": "pt"}))
     cfg = dataclasses.asdict(model.config)
     cfg["image_size"] = list(cfg["image_size"])
-    atomic_write(out / "config.json", lambda p: Path(p).write_text(json.dumps(cfg, indent=2)))
+    atomic_write_text(out / "config.json", json.dumps(cfg, indent=2))
     return out
 
 
@@ -233,8 +229,7 @@ def load_lavaman(directory: str | os.PathLike, text_encoder: str | TextEncoder |
     model = build_lavaman(config, text)
     state = load_file(str(Path(directory) / "model.safetensors"), device=str(map_location))
     missing, unexpected = model.load_state_dict(state, strict=False)
-    prefix = _text_prefix(model)
-    missing = [k for k in missing if not k.startswith(prefix)]
+    missing = [k for k in missing if not k.startswith(_TEXT_PREFIX)]
     if missing or unexpected:
         raise ValueError(f"checkpoint {directory} does not match its config: missing {missing}, unexpected {unexpected}")
     return model.to(map_location)

@@ -8,6 +8,8 @@ Two spaces (``LavaManConfig.pixel_norm``):
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import torch
 
 _MEAN = (0.485, 0.456, 0.406)
@@ -16,6 +18,12 @@ PIXEL_NORMS = ("imagenet", "centered")
 
 
 def _stats(kind: str, ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """float32 mean, std ``[3, 1, 1]`` on ``ref``'s device (built once per kind and device)."""
+    return _stats_on(kind, ref.device)
+
+
+@lru_cache(maxsize=None)
+def _stats_on(kind: str, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     if kind == "imagenet":
         mean, std = _MEAN, _STD
     elif kind == "centered":
@@ -24,8 +32,8 @@ def _stats(kind: str, ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raise ValueError(f"pixel_norm must be one of {PIXEL_NORMS}, got {kind!r}")
     shape = (3, 1, 1)
     return (
-        torch.tensor(mean, device=ref.device, dtype=torch.float32).view(shape),
-        torch.tensor(std, device=ref.device, dtype=torch.float32).view(shape),
+        torch.tensor(mean, device=device, dtype=torch.float32).view(shape),
+        torch.tensor(std, device=device, dtype=torch.float32).view(shape),
     )
 
 

@@ -6,7 +6,6 @@ Attention runs through ``torch.nn.functional.scaled_dot_product_attention``.
 
 from __future__ import annotations
 
-import math
 
 import torch
 import torch.nn.functional as F
@@ -108,15 +107,15 @@ class SelfAttention(nn.Module):
 
 
 class CrossAttention(nn.Module):
-    """Queries ``x [B, Lq, D]`` attend to ``mem [B, Lk, Dm]``."""
+    """Queries ``x [B, Lq, D]`` attend to ``mem [B, Lk, D]``."""
 
-    def __init__(self, dim: int, heads: int, mem_dim: int | None = None):
+    def __init__(self, dim: int, heads: int):
         super().__init__()
         if dim % heads:
             raise ValueError(f"width {dim} must be divisible by heads {heads}")
         self.heads = heads
         self.q = nn.Linear(dim, dim)
-        self.kv = nn.Linear(mem_dim or dim, 2 * dim)
+        self.kv = nn.Linear(dim, 2 * dim)
         self.proj = nn.Linear(dim, dim)
 
     def forward(self, x: torch.Tensor, mem: torch.Tensor, key_valid: torch.Tensor | None = None) -> torch.Tensor:
@@ -217,7 +216,6 @@ class SiameseViT(TensorDictModuleBase):
         super().__init__()
         self.vit = ViTEncoder(patch, dim, depth, heads, mlp_ratio, base_grid)
         self.pixel_norm = pixel_norm
-        self.dim = dim
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         start = td.get(keys.OBS_IMAGE)

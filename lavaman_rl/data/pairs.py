@@ -34,11 +34,11 @@ from typing import Iterator, Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from tensordict import NonTensorStack, TensorDict
 from torch.utils.data import Dataset, Sampler
 
 from lavaman_rl import keys
+from lavaman_rl.images import resize_uint8
 
 SOURCE = "source"
 HAS_PICK = "has_pick"
@@ -155,15 +155,6 @@ def remove_partial_shards(root: str | os.PathLike) -> int:
         shutil.rmtree(p, ignore_errors=True)
         n += 1
     return n
-
-
-def resize_uint8(img: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
-    """Resize uint8 ``[..., 3, H, W]`` to ``size`` (bilinear, antialiased); no-op when equal or None."""
-    if size is None or tuple(img.shape[-2:]) == tuple(size):
-        return img
-    x = img.float().reshape(-1, *img.shape[-3:])
-    x = F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
-    return x.round_().clamp_(0, 255).to(torch.uint8).reshape(*img.shape[:-2], *size)
 
 
 def _plain(t: torch.Tensor) -> torch.Tensor:

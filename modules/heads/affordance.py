@@ -27,7 +27,10 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write
+from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.images import resize_uint8
+
+from ..pixels import normalize
 
 __all__ = ["AffordanceHead", "AffordanceHeadConfig", "upsample_factors"]
 
@@ -187,7 +190,7 @@ class AffordanceHead(TensorDictModuleBase):
                 f"got {list(image.shape)} and {list(height.shape)}"
             )
         dtype = self.pick_out.weight.dtype
-        rgb = image.to(dtype) / 255.0 - 0.5 if image.dtype == torch.uint8 else image.to(dtype)
+        rgb = normalize(image, "centered").to(dtype) if image.dtype == torch.uint8 else image.to(dtype)
         hgt = height.to(dtype) * _HEIGHT_SCALE
         if goal is None:
             goal = torch.zeros(b, 3, h, w, dtype=dtype, device=image.device)
@@ -295,11 +298,7 @@ class LavaManAffordance(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         inp = td.select(keys.OBS_IMAGE, keys.INSTRUCTION, strict=True)
-        image = inp.get(keys.OBS_IMAGE)
-        if tuple(image.shape[-2:]) != self.backbone_size:
-            small = F.interpolate(image.float(), size=self.backbone_size, mode="bilinear", antialias=True,
-                                  align_corners=False)
-            inp.set(keys.OBS_IMAGE, small.round().clamp(0, 255).to(torch.uint8))
+        inp.set(keys.OBS_IMAGE, resize_uint8(inp.get(keys.OBS_IMAGE), self.backbone_size))
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze_backbone):
             out = self.backbone(inp)
         td.set(keys.DECODED, out.get(keys.DECODED))
@@ -325,7 +324,7 @@ def save_affordance(model: LavaManAffordance, directory) -> Path:
     atomic_write(out / "head.safetensors", lambda p: save_file(state, p, metadata={"format": "pt"}))
     meta = {**model.head.cfg.to_dict(), "freeze_backbone": model.freeze_backbone,
             "backbone_size": list(model.backbone_size)}
-    atomic_write(out / "head.json", lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
+    atomic_write_text(out / "head.json", json.dumps(meta, indent=2))
     return out
 
 

@@ -10,11 +10,12 @@ sigmoid; the output is the normalised box ``(x1, y1, x2, y2)`` written to ``GROU
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lavaman_rl import keys
+
+from ..vit import attend
 
 __all__ = ["BoxHead", "make_box_head", "box_iou", "giou_loss"]
 
@@ -37,11 +38,8 @@ class BoxHead(nn.Module):
             raise ValueError(f"fused [B,N,D] and fused_text [B,L,D] expected, got {list(fused.shape)}, {list(fused_text.shape)}")
         m = text_mask.to(fused_text.dtype)[..., None]
         text = (fused_text * m).sum(1) / m.sum(1).clamp_min(1.0)  # [B, D]
-        b, n, d = fused.shape
-        h = self.heads
-        q = self.q(text).view(b, h, 1, d // h)
-        k, v = self.kv(fused).view(b, n, 2, h, d // h).permute(2, 0, 3, 1, 4)
-        pooled = F.scaled_dot_product_attention(q, k, v).reshape(b, d)
+        k, v = self.kv(fused).chunk(2, dim=-1)
+        pooled = attend(self.q(text)[:, None], k, v, self.heads, None)[:, 0]  # [B, D]
         cx, cy, w, hh = torch.sigmoid(self.mlp(torch.cat([pooled, text], -1))).unbind(-1)
         return torch.stack([cx - w / 2, cy - hh / 2, cx + w / 2, cy + hh / 2], -1).clamp(0.0, 1.0)
 
