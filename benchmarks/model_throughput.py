@@ -25,20 +25,14 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from lavaman_rl import keys
 from lavaman_rl.modules import make_lavaman, make_text_encoder
+from pretrain_throughput import matmul_peak  # benchmarks/ is on sys.path when run as a script
 
 INSTRUCTIONS = ["put the red block in the green bowl", "pack the yellow toy into the brown box",
                 "stack the blue block on the red block", "move the mug to the left of the plate"]
 
 
-def matmul_gflops(dtype: torch.dtype, n: int = 2048, reps: int = 5) -> float:
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    a @ b
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t)
-    return 2 * n**3 / min(times) / 1e9
+def matmul_gflops(dtype: torch.dtype) -> float:
+    return matmul_peak(dtype, reps=5) / 1e9
 
 
 def make_batch(b: int, size: tuple[int, int], g: torch.Generator) -> TensorDict:

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.modules import make_lavaman
 from lavaman_rl.train.pretrain import make_batch, param_groups
 
@@ -119,10 +119,8 @@ def main(argv=None) -> list[dict]:
               f"({best['samples_per_s'] / REFERENCE_SAMPLES_PER_S[1]:.2f}x–{best['samples_per_s'] / REFERENCE_SAMPLES_PER_S[0]:.2f}x "
               f"its 1.1–1.5 range); work {best['gflop_per_step']:.0f} vs the reference's ~806 GFLOP/step")
     if a.out:
-        tmp = a.out + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump({"peaks_flops": peaks, "threads": torch.get_num_threads(), "runs": runs}, f, indent=1)
-        os.replace(tmp, a.out)
+        atomic_write_text(a.out, json.dumps({"peaks_flops": peaks, "threads": torch.get_num_threads(), "runs": runs},
+                                            indent=1))
     return runs
 
 

@@ -62,10 +62,11 @@ def main(cfg: DictConfig) -> dict:
     out = Path(cfg.out)
     d = init_distributed()
     pairs, heldout = cfg.data.pairs, cfg.data.heldout
+    if d.main:
+        out.mkdir(parents=True, exist_ok=True)
     if pairs is None:
         if d.main:
-            out.mkdir(parents=True, exist_ok=True)
-            pairs, heldout = simulator_pairs(cfg, out)
+            simulator_pairs(cfg, out)
         if d.world > 1:
             import torch.distributed as dist
 
@@ -73,7 +74,6 @@ def main(cfg: DictConfig) -> dict:
         pairs, heldout = out / "data" / "pairs_train", out / "data" / "pairs_heldout"
     pcfg = pretrain_config(cfg)
     if d.main:
-        out.mkdir(parents=True, exist_ok=True)
         (out / "recipe.yaml").write_text(OmegaConf.to_yaml(cfg))
     summary = pretrain(pcfg, pairs, out, heldout_root=heldout)
     if d.main:

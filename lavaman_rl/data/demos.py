@@ -99,15 +99,18 @@ class DemoStore:
         dirs = self._episode_dirs()
         if not -len(dirs) <= i < len(dirs):
             raise IndexError(f"episode index {i} out of range for a store of {len(dirs)} episodes")
-        d = dirs[i]
+        return self._load(dirs[i])
+
+    @staticmethod
+    def _load(d: Path) -> tuple[TensorDictBase, dict]:
         td = TensorDict.load_memmap(str(d / "steps"))
         with open(d / "meta.json") as f:
             meta = json.load(f)
         return td, meta
 
     def __iter__(self) -> Iterator[tuple[TensorDictBase, dict]]:
-        for i in range(len(self)):
-            yield self[i]
+        for d in self._episode_dirs():
+            yield self._load(d)
 
     def metas(self) -> list[dict]:
         """The metadata dict of every episode, in order (reads only the JSON files)."""

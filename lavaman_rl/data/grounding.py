@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from PIL import Image
 from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.images import resize_uint8
 
 CLUTTER_NAMES = ("Minimum", "Medium", "Maximum")
 IMAGES_DIR = "OCID-dataset"
@@ -101,10 +101,9 @@ class OCIDRefDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> TensorDict:
         ex_id, img, sentence, box, clutter = self.examples[i]
         with Image.open(img) as im:
-            x = torch.from_numpy(np.array(im.convert("RGB"))).permute(2, 0, 1).float()[None]
-        x = F.interpolate(x, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
+            x = torch.from_numpy(np.array(im.convert("RGB"))).permute(2, 0, 1)
         return TensorDict({
-            keys.OBS_IMAGE: x[0].round().clamp(0, 255).to(torch.uint8),
+            keys.OBS_IMAGE: resize_uint8(x, self.image_size),
             keys.INSTRUCTION: sentence,
             keys.GROUNDING_BOX: torch.tensor(box, dtype=torch.float32),
             keys.GROUNDING_CLUTTER: torch.tensor(clutter),

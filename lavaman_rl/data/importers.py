@@ -133,19 +133,21 @@ def import_hdf5(path, writer: PairWriter, source: str = "lavaman_hdf5", reverse_
             raise KeyError(f"{path}: reverse_language=True but the file has no 'reverse_language' dataset")
         lang_key = "reverse_language" if reverse_language else "language"
         names = ["image_s1", "image_s2", lang_key] + [k for k in ("gt_pick", "gt_place") if k in f]
-        n_all = max(len(f[k]) for k in names)
+        lengths = {k: len(f[k]) for k in names}
+        has_pick, has_place = "gt_pick" in lengths, "gt_place" in lengths
+        n_all = max(lengths.values())
         n = n_all if limit is None else min(limit, n_all)
         for i in range(n):
             rec = f"{path.name}[{i}]"
-            short = [k for k in names if i >= len(f[k])]
+            short = [k for k in names if i >= lengths[k]]
             if short:
                 _bad(report, on_error, rec, f"datasets {short} have no row {i} (lengths differ)")
                 continue
             try:
                 s1, s2 = f["image_s1"][i], f["image_s2"][i]
                 instr = _text(f[lang_key][i])
-                pick = f["gt_pick"][i] if "gt_pick" in f else None
-                place = f["gt_place"][i] if "gt_place" in f else None
+                pick = f["gt_pick"][i] if has_pick else None
+                place = f["gt_place"][i] if has_place else None
             except (OSError, RuntimeError) as e:  # unreadable chunk
                 _bad(report, on_error, rec, f"unreadable ({e})")
                 continue
@@ -209,7 +211,7 @@ def _decode_image_cell(cell, root: Path) -> np.ndarray:
     return np.asarray(cell, dtype=np.uint8)
 
 
-def _lerobot_tables(root: Path, info: dict):
+def _lerobot_tables(root: Path):
     """(episodes: list[dict], tasks: {task_index: str}) for v2.x (jsonl) or v3.0 (parquet) metadata."""
     pq = _pq()
     meta = root / "meta"
@@ -267,11 +269,11 @@ def import_lerobot(root, writer: PairWriter, source: str | None = None, camera: 
         raise ValueError(f"LeRobot root {root}: video feature {camera!r} needs a positive 'fps' in info.json")
     source = source or re.sub(r"[^A-Za-z0-9_.]", "_", root.name)
     report = ImportReport(source)
-    eps, tasks = _lerobot_tables(root, info)
+    eps, tasks = _lerobot_tables(root)
     chunks_size = int(info.get("chunks_size", 1000))
     v3 = version.startswith("v3")
     pq = _pq()
-    cache: dict[Path, object] = {}
+    cached = (None, None, None)  # (data file, its table, its episode_index column): one file in memory
     wanted = set(episodes) if episodes is not None else None
     for ep in eps:
         e = int(ep["episode_index"])
@@ -286,11 +288,10 @@ def import_lerobot(root, writer: PairWriter, source: str | None = None, camera: 
                 dpath = root / info["data_path"].format(episode_chunk=e // chunks_size, episode_index=e)
             if not dpath.is_file():
                 raise ValueError(f"data file {dpath.relative_to(root)} missing")
-            if dpath not in cache:
-                cache.clear()  # keep one file's table in memory
-                cache[dpath] = pq.read_table(dpath)
-            table = cache[dpath]
-            ep_col = np.asarray(table.column("episode_index").to_numpy())
+            if cached[0] != dpath:
+                table = pq.read_table(dpath)
+                cached = (dpath, table, np.asarray(table.column("episode_index").to_numpy()))
+            _, table, ep_col = cached
             rows = np.nonzero(ep_col == e)[0]
             if len(rows) < 2:
                 raise ValueError(f"needs at least 2 frames, has {len(rows)}")
@@ -373,15 +374,19 @@ def import_episode_folder(root, writer: PairWriter, source: str = "folder", on_e
 # ---------------------------------------------------------------------------------------------
 # simulator demonstrations
 # ---------------------------------------------------------------------------------------------
-def _step_instruction(td, meta: dict, t: int) -> str:
+def _instructions(td, meta: dict):
+    """An episode's instructions: the steps' own (one per step) when stored, else the meta's
+    ``instructions`` list or single ``instruction``."""
     if keys.INSTRUCTION in td.keys():
         v = td.get(keys.INSTRUCTION)
-        seq = v.tolist() if hasattr(v, "tolist") else v
-        return _text(seq[t] if isinstance(seq, (list, tuple)) else seq)
-    instr = meta.get("instructions", meta.get("instruction"))
-    if isinstance(instr, (list, tuple)):
-        return _text(instr[t]) if t < len(instr) else ""
-    return _text(instr)
+        return v.tolist() if hasattr(v, "tolist") else v
+    return meta.get("instructions", meta.get("instruction"))
+
+
+def _step_instruction(instrs, t: int) -> str:
+    if isinstance(instrs, (list, tuple)):
+        return _text(instrs[t]) if t < len(instrs) else ""
+    return _text(instrs)
 
 
 def pairs_from_demos(store, writer: PairWriter, source: str = "tabletop", image_key=keys.OBS_IMAGE,
@@ -410,18 +415,21 @@ def pairs_from_demos(store, writer: PairWriter, source: str = "tabletop", image_
         reward = td.get(rkey).reshape(td.batch_size[0], -1)[:, 0].float()
         imgs = td.get(image_key)
         has_next = next_key in k
+        nxt = td.get(next_key) if has_next else None
+        picks = td.get(keys.ACTION_PICK) if keys.ACTION_PICK in k else None
+        places = td.get(keys.ACTION_PLACE) if keys.ACTION_PLACE in k else None
+        instrs = _instructions(td, meta)
         for t in range(td.batch_size[0]):
             if float(reward[t]) <= min_reward:
                 continue
             if has_next:
-                goal = td.get(next_key)[t]
+                goal = nxt[t]
             elif t + 1 < td.batch_size[0]:
                 goal = imgs[t + 1]
             else:
                 _bad(report, on_error, f"{rec} step {t}", "last step has no following observation")
                 continue
-            pick = td.get(keys.ACTION_PICK)[t] if keys.ACTION_PICK in k else None
-            place = td.get(keys.ACTION_PLACE)[t] if keys.ACTION_PLACE in k else None
             _add(writer, report, on_error, f"{rec} step {t}", np.asarray(imgs[t]), np.asarray(goal),
-                 _step_instruction(td, meta, t), pick, place)
+                 _step_instruction(instrs, t), None if picks is None else picks[t],
+                 None if places is None else places[t])
     return report

@@ -168,10 +168,10 @@ class _Shard:
     def __init__(self, path: Path):
         self.path = path
         with open(path / META_FILE) as f:
-            self.meta = json.load(f)
-        self.source = self.meta["source"]
-        self.count = int(self.meta["count"])
-        self.instructions = self.meta["instructions"]
+            meta = json.load(f)
+        self.source = meta["source"]
+        self.count = int(meta["count"])
+        self.instructions = meta["instructions"]
         if len(self.instructions) != self.count:
             raise ValueError(f"shard {path}: {len(self.instructions)} instructions for {self.count} pairs")
         self._td = None
@@ -234,9 +234,6 @@ class PairDataset(Dataset):
         g = int(self.indices[i])
         k = int(np.searchsorted(self._offsets, g, side="right") - 1)
         return self.shards[k], g - int(self._offsets[k])
-
-    def source_of(self, i: int) -> str:
-        return self._locate(i)[0].source
 
     def source_labels(self) -> list[str]:
         """Source name of every sample, in dataset order."""

@@ -27,6 +27,7 @@ from pathlib import Path
 import torch
 
 from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write, atomic_write_text
 from lavaman_rl.data.pairs import PairDataset, collate_pairs, instructions_of
 
 
@@ -108,10 +109,7 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
                 "model_beats_shuffled": res["model_mse"] < res["shuffled_instruction_mse"]})
     if out_dir is not None:
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = out / ".results.json.tmp"
-        tmp.write_text(json.dumps(res, indent=1))
-        os.replace(tmp, out / "results.json")
+        atomic_write_text(out / "results.json", json.dumps(res, indent=1))
         _grid_png(grid, model.config.patch_size, out / "grid.png")
     return res
 
@@ -140,10 +138,8 @@ def _grid_png(rows, patch: int, path: Path) -> None:
                 ax.set_title(cols[c], fontsize=8)
         axes[r][0].set_ylabel(text if len(text) < 40 else text[:37] + "...", fontsize=6)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=90))
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------------------------

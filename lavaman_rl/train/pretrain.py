@@ -38,6 +38,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write, atomic_write_text
 from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, instructions_of
 from lavaman_rl.modules import make_lavaman, save_lavaman
 from lavaman_rl.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint, truncate_metrics
@@ -279,7 +280,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     # every rank keeps its own RNG stream (masks), so each rank checkpoints; rank 0 at the top level
     ckpt_dir = out / "checkpoints" if d.rank == 0 else out / "checkpoints" / f"rank{d.rank}"
     step = 0
-    latest = latest_checkpoint(ckpt_dir) if ckpt_dir.exists() else None
+    latest = latest_checkpoint(ckpt_dir)
     if latest is not None:
         st = load_checkpoint(latest, model, opt, sched, gens)
         step = int(st["step"])
@@ -316,7 +317,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     metrics_f = open(out / "metrics.jsonl", "a") if d.main else None
     bar = tqdm(total=stop, initial=step, desc="pretrain", disable=not d.main, dynamic_ncols=True)
     last_loss = float("nan")
-    params = [p for p in model.parameters() if p.requires_grad]
+    params = model.trainable_parameters()
     while step < stop:
         epoch, skip = divmod(step, steps_per_epoch)
         batches = _epoch_batches(sampler, epoch, cfg.batch_size, skip)
@@ -384,9 +385,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
         if tr:
             summary["first_loss"], summary["last_logged_loss"] = tr[0], tr[-1]
         rr_log.close()
-        tmp = out / ".summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=1, default=str))
-        os.replace(tmp, out / "summary.json")
+        atomic_write_text(out / "summary.json", json.dumps(summary, indent=1, default=str))
     if d.world > 1:
         dist.barrier()
         if d.owns_group:
@@ -438,7 +437,5 @@ def _plot_losses(metrics: Path, png: Path) -> None:
     ax.set_yscale("log")
     ax.legend()
     fig.tight_layout()
-    tmp = png.with_name(f".{png.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=100))
     plt.close(fig)
-    os.replace(tmp, png)

@@ -14,9 +14,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.data.importers import ImportReport, pairs_from_demos
-from lavaman_rl.data.pairs import PairWriter
+from lavaman_rl.data.importers import pairs_from_demos
+from lavaman_rl.data.pairs import PairWriter, instructions_of
 
 
 def source_name(task: str) -> str:
@@ -38,10 +40,8 @@ def rollout_demos(task: str, store: DemoStore, seeds: list[int], split: str = "t
         for s in tqdm(todo, desc=desc or f"demos {task}", leave=False):
             env.set_seed(s)
             td = env.rollout(env.max_steps, OraclePolicy(env), break_when_any_done=True)
-            td = td.exclude(("observation", "height"), ("next", "observation", "height"))
-            instr = td.get("language_instruction")
-            instr = instr.tolist() if hasattr(instr, "tolist") else list(instr)
-            store.append(td, {"seed": s, "task": task, "split": split, "mode": mode, "instructions": instr,
+            td = td.exclude(keys.OBS_HEIGHT, ("next", *keys.OBS_HEIGHT))
+            store.append(td, {"seed": s, "task": task, "split": split, "mode": mode, "instructions": instructions_of(td),
                               "total_reward": float(env.total_reward)})
     finally:
         env.close()
@@ -60,27 +60,12 @@ def generate_sim_pairs(pairs_root: str | os.PathLike, demo_root: str | os.PathLi
         store = DemoStore(demo_root / task)
         rollout_demos(task, store, list(range(seed, seed + int(n))), split, mode)
         seen = set(done.get(task, []))
-        new = [i for i, m in enumerate(store.metas()) if m["seed"] not in seen]
-        rep = ImportReport(source_name(task))
+        metas = store.metas()
+        new = [i for i, m in enumerate(metas) if m["seed"] not in seen]
         with PairWriter(pairs_root) as w:
-            for i in new:
-                r = pairs_from_demos(_Single(store, i), w, source=source_name(task), on_error="skip")
-                rep.imported += r.imported
-                rep.skipped += r.skipped
-        done[task] = sorted(seen | {m["seed"] for m in store.metas()})
-        pairs_root.mkdir(parents=True, exist_ok=True)
-        tmp = done_file.with_name(".sim_episodes.json.tmp")
-        tmp.write_text(json.dumps(done))
-        os.replace(tmp, done_file)
-        out[task] = {"episodes": len(store), "new_pairs": rep.imported, "skipped_steps": rep.skipped}
+            rep = pairs_from_demos((store[i] for i in new), w, source=source_name(task), on_error="skip")
+        done[task] = sorted(seen | {m["seed"] for m in metas})
+        atomic_write_text(done_file, json.dumps(done))
+        out[task] = {"episodes": len(metas), "new_pairs": rep.imported, "skipped_steps": rep.skipped}
     return out
 
-
-class _Single:
-    """One episode of a DemoStore, iterable like a store (for ``pairs_from_demos``)."""
-
-    def __init__(self, store: DemoStore, i: int):
-        self.store, self.i = store, i
-
-    def __iter__(self):
-        yield self.store[self.i]
