@@ -265,10 +265,10 @@ def build_pybullet_instances(out_dir: Path, seed: int, scales=(0.9, 1.15)) -> li
     root = Path(pybullet_data.getDataPath())
     out = []
     for (name, group, file, col, base, up, noun, colours, material, finish, shape, use) in PYBULLET_OBJECTS:
+        mesh = load_mesh(root / file)
         for k, f in enumerate(scales):
             iid = f"{name}_{k:03d}"
             d = Path(out_dir) / name / iid
-            mesh = load_mesh(root / file)
             scale = np.asarray(base, float) * f
             colour = colours[(k + seed) % len(colours)]
             rgba = [c / 255.0 for c in COLOURS[colour]] + [1.0]

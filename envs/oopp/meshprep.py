@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .meshio import atomic_save_png, box_inertia, urdf_text, write_compound_obj, write_textured_obj
+from .meshio import atomic_save_png, atomic_write_text, box_inertia, urdf_text, write_compound_obj, write_textured_obj
 
 MAX_FACES = 20_000  # paper appendix "Dataset details": meshes reduced to 20K faces
 SIZE_RANGE = (0.04, 0.40)  # paper: keep objects whose dimensions lie between 4 cm and 40 cm
@@ -121,7 +121,7 @@ def collision_hulls(visual_obj: Path, out_obj: Path, resolution: int = 50_000) -
 
 
 def build_object_files(mesh: trimesh.Trimesh, out_dir: Path, name: str, scale: float, up: str = "auto",
-                       collision_src: Path | None = None, collision_transform=None,
+                       collision_src: Path | None = None,
                        size_range=SIZE_RANGE, max_faces: int = MAX_FACES, density: float = 400.0,
                        rgba=None) -> dict:
     """Write ``visual.obj`` (+ texture), ``collision.obj`` and ``object.urdf`` into ``out_dir``.
@@ -169,8 +169,8 @@ def build_object_files(mesh: trimesh.Trimesh, out_dir: Path, name: str, scale: f
     else:
         collision_hulls(out_dir / "visual.obj", out_dir / "collision.obj")
     mass = float(np.clip(density * np.prod(size) * 0.5, 0.02, 1.0))
-    (out_dir / "object.urdf").write_text(urdf_text(name, "visual.obj", "collision.obj", mass,
-                                                   box_inertia(mass, size), (1, 1, 1, 1) if texture else rgba))
+    atomic_write_text(out_dir / "object.urdf", urdf_text(name, "visual.obj", "collision.obj", mass,
+                                                         box_inertia(mass, size), (1, 1, 1, 1) if texture else rgba))
     return {"visual": "visual.obj", "collision": "collision.obj", "urdf": "object.urdf", "texture": texture,
             "size": [float(s) for s in size], "faces": int(len(mesh.faces)), "rgba": [float(c) for c in rgba]}
 

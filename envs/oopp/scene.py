@@ -11,8 +11,10 @@ Works on a tabletop ``World`` (``envs/tabletop/world.py``): bodies are registere
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
@@ -75,15 +77,21 @@ def add_container(world, centre_xy, yaw: float, inner_size) -> tuple[int, np.nda
     return body, zone
 
 
+@functools.lru_cache(maxsize=None)
+def _obj_xy(collision_obj: str) -> np.ndarray:
+    """Unscaled xy of every vertex of an OBJ file ``[V, 2]`` (read-only, cached per path)."""
+    pts = [[float(x) for x in line.split()[1:3]]
+           for line in Path(collision_obj).read_text().splitlines() if line.startswith("v ")]
+    xy = np.asarray(pts)
+    xy.setflags(write=False)
+    return xy
+
+
 def footprint_points(collision_obj: str, scale: float, n: int = 7) -> np.ndarray:
     """Local xy points ``[K, 2]`` inside the object's footprint (grid clipped to its xy hull)."""
     from scipy.spatial import Delaunay
 
-    pts = []
-    for line in open(collision_obj):
-        if line.startswith("v "):
-            pts.append([float(x) for x in line.split()[1:3]])
-    xy = np.asarray(pts) * scale
+    xy = _obj_xy(collision_obj) * scale
     lo, hi = xy.min(0), xy.max(0)
     g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n)), -1).reshape(-1, 2)
     try:
