@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from lavaman_rl.atomic import atomic_write
+
 
 def cache_dir() -> Path:
     root = Path(os.environ.get("LAVAMAN_CACHE", Path.home() / ".cache" / "lavaman_rl"))
@@ -30,10 +32,20 @@ def write_mesh(mesh: trimesh.Trimesh, name: str) -> str:
     ).hexdigest()[:12]
     path = cache_dir() / f"{name}-{digest}.obj"
     if not path.exists():
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        mesh.export(str(tmp), file_type="obj", include_normals=False, include_texture=False)
-        os.replace(tmp, path)
+        atomic_write(path, lambda tmp: mesh.export(tmp, file_type="obj", include_normals=False, include_texture=False))
     return str(path)
+
+
+_MESH_PATHS: dict = {}
+
+
+def cached_mesh(name: str, build, *args) -> str:
+    """``write_mesh(build(*args), name)``, built once per process and cache directory."""
+    key = (name, build, args, cache_dir())
+    path = _MESH_PATHS.get(key)
+    if path is None or not os.path.exists(path):
+        path = _MESH_PATHS[key] = write_mesh(build(*args), name)
+    return path
 
 
 def extrude(polygon: np.ndarray, height: float, kernel=None) -> trimesh.Trimesh:

@@ -217,12 +217,14 @@ class World:
         rot = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
         return np.array(ls[4]) + rot[:, 2] * TIP_OFFSET
 
-    def _sync_tool(self) -> None:
+    def _sync_tool(self) -> np.ndarray:
+        """Move the suction tool onto the end effector; returns the tip xyz."""
         ls = p.getLinkState(self.robot, EE_LINK, computeForwardKinematics=True,
                             physicsClientId=self.client)
         rot = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
         centre = np.array(ls[4]) + rot[:, 2] * (TIP_OFFSET / 2)
         p.resetBasePositionAndOrientation(self.tool, centre, ls[5], physicsClientId=self.client)
+        return np.array(ls[4]) + rot[:, 2] * TIP_OFFSET
 
     def move_tip(self, xyz, yaw: float) -> np.ndarray:
         """IK the suction tip to ``xyz`` pointing down with ``yaw``; returns the reached tip xyz.
@@ -239,8 +241,7 @@ class World:
                 maxNumIterations=80, residualThreshold=1e-5, physicsClientId=c)
             for j in range(7):
                 p.resetJointState(self.robot, j, q[j], physicsClientId=c)
-        self._sync_tool()
-        tip = self.tip_position()
+        tip = self._sync_tool()
         self.tip_yaw = float(yaw)
         if self.held is not None:
             self._carry(tip)

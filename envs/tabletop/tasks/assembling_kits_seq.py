@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ..assets import extrude, write_mesh
+from ..assets import cached_mesh, extrude
 from ..colors import rgba
 from ..kit_shapes import TEST_SHAPES, TRAIN_SHAPES, kit_shape
 from .base import Goal, Task
@@ -19,9 +19,13 @@ _HOLE_WORDS = ["top left ", "top middle ", "top right ", "bottom left ", "bottom
 SHAPE_H = 0.02
 
 
-def shape_mesh(i: int, height: float) -> str:
+def _kit_mesh(i: int, height: float):
     s = kit_shape(i)
-    return write_mesh(extrude(s.polygon, height, s.kernel), f"kit{i:02d}-{int(height * 1e4)}")
+    return extrude(s.polygon, height, s.kernel)
+
+
+def shape_mesh(i: int, height: float) -> str:
+    return cached_mesh(f"kit{i:02d}-{int(height * 1e4)}", _kit_mesh, i, height)
 
 
 class AssemblingKitsSeq(Task):
@@ -38,12 +42,13 @@ class AssemblingKitsSeq(Task):
         colors = self.colors
         c, s = math.cos(kyaw), math.sin(kyaw)
         top = 2 * KIT_HALF[2]
-        hole_yaws = []
+        holes = []
         for k, (hx, hy) in enumerate(_HOLES):  # dark hole outlines on the kit
             yaw = kyaw + float(rng.uniform(0, 2 * math.pi))
+            x, y = kx + c * hx - s * hy, ky + s * hx + c * hy
             _, v = world.mesh_shapes(shape_mesh(shapes[k], 0.0008), (0.1, 0.1, 0.1, 1), collision=False)
-            world.add_body(-1, v, (kx + c * hx - s * hy, ky + s * hx + c * hy, top), yaw, movable=False)
-            hole_yaws.append(yaw)
+            world.add_body(-1, v, (x, y, top), yaw, movable=False)
+            holes.append((x, y, yaw))
         for k, i in enumerate(shapes):
             shape = kit_shape(i)
             name = colors[int(rng.integers(len(colors)))]
@@ -51,9 +56,7 @@ class AssemblingKitsSeq(Task):
             x, y, yaw = self.random_pose(world, rng, 0.07, 0.0)
             body = world.add_body(col, vis, (x, y, 0.0), yaw, 0.05, symmetry=shape.symmetry,
                                   grasp=shape.kernel, footprint=shape.polygon)
-            hx, hy = _HOLES[k]
-            target = (kx + c * hx - s * hy, ky + s * hx + c * hy, hole_yaws[k])
-            self.goals.append(Goal([body], [target], weight=1 / 5))
+            self.goals.append(Goal([body], [holes[k]], weight=1 / 5))
             loc = _HOLE_WORDS[k] if shapes.count(i) > 1 else ""
             self.lang_goals.append(self.template.format(color=name, obj=shape.name, loc=loc))
 

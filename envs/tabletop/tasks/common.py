@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..assets import bowl_mesh, ring_segments, write_mesh
+from ..assets import bowl_mesh, cached_mesh, ring_segments
 from ..colors import rgba
 from ..world import World
 
@@ -29,7 +29,7 @@ def add_bowl(world: World, pose, color: str) -> int:
     boxes = [((half_base, half_base, BOWL_BASE / 2), (0, 0, BOWL_BASE / 2), 0.0)]
     for (t, h, _), (x, y), a in ring_segments(BOWL_R - BOWL_WALL, BOWL_R, 12):
         boxes.append(((t, h, BOWL_H / 2), (x, y, BOWL_H / 2), a))
-    mesh = write_mesh(bowl_mesh(BOWL_R, BOWL_H, BOWL_WALL, BOWL_BASE), "bowl")
+    mesh = cached_mesh("bowl", bowl_mesh, BOWL_R, BOWL_H, BOWL_WALL, BOWL_BASE)
     col, vis = world.compound_shapes("bowl", boxes, rgba(color), mesh)
     return world.add_body(col, vis, (pose[0], pose[1], 0.0), pose[2], movable=False, symmetry=0.0)
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from ..assets import annulus, ring_segments, write_mesh
+from ..assets import annulus, cached_mesh, ring_segments
 from ..colors import rgba
 from .base import Goal, Task
 
@@ -37,7 +37,7 @@ def add_ring(world, xy, z: float, outer: float, color: str) -> int:
     """A ring (hole radius 1.6 cm): collision of 12 boxes, visual an annulus mesh."""
     boxes = [((t, h, RING_H / 2), (bx, by, RING_H / 2), a)
              for (t, h, _), (bx, by), a in ring_segments(INNER, outer, 12)]
-    mesh = write_mesh(annulus(INNER, outer, RING_H), f"ring{int(outer * 1000)}")
+    mesh = cached_mesh(f"ring{int(outer * 1000)}", annulus, INNER, outer, RING_H)
     col, vis = world.compound_shapes(("ring", outer), boxes, rgba(color), mesh)
     return world.add_body(col, vis, (xy[0], xy[1], z), 0.0, 0.05, symmetry=0.0,
                           grasp=((INNER + outer) / 2, 0.0))
