@@ -14,6 +14,7 @@ import time
 
 import torch
 
+from lavaman_rl.data.collect import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.envs.tabletop import OraclePolicy, TabletopEnv
 from lavaman_rl.envs.tabletop.tasks.packing_objects import PACKING_TASKS
 
@@ -25,15 +26,13 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(c.name for c in PACKING_TASKS))
     args = ap.parse_args()
     torch.set_num_threads(1)
-    base = {"train": 0, "val": 1, "test": 10001}[args.split]
     for task in args.tasks.split(","):
         env = TabletopEnv(task=task, split=args.split)
         t0, ok, fails = time.time(), 0, []
-        for i in range(args.seeds):
-            seed = base + 2 * i
+        for seed in split_seeds(args.split, args.seeds):
             env.set_seed(seed)
             env.rollout(max_steps=50, policy=OraclePolicy(env), break_when_any_done=True)
-            if env.total_reward > 0.99:
+            if env.total_reward > SUCCESS_THRESHOLD:
                 ok += 1
             else:
                 fails.append((seed, round(env.total_reward, 3)))

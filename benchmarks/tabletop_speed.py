@@ -21,6 +21,7 @@ import pybullet as p
 import torch
 
 from lavaman_rl import keys
+from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed, split_seeds
 from lavaman_rl.envs.tabletop import TASKS, TabletopEnv
 
 CLIPORT_S_PER_DEMO = {"put-block-in-bowl": 8.5, "packing-boxes-pairs": 24.0, "stack-block-pyramid-seq": 21.0}
@@ -45,10 +46,8 @@ def bench_task(task: str, n_demos: int, split: str = "test") -> dict:
     resets = steps = demo_s = 0.0
     n_steps = n_ok = 0
     phys0 = env.world.n_physics_steps
-    seed = 10001
-    for _ in range(n_demos):
+    for seed in split_seeds(split, n_demos):
         env.set_seed(seed)
-        seed += 2
         t0 = time.perf_counter()
         td = env.reset()
         t1 = time.perf_counter()
@@ -61,9 +60,9 @@ def bench_task(task: str, n_demos: int, split: str = "test") -> dict:
             if td[keys.DONE].item():
                 break
         demo_s += time.perf_counter() - t0
-        n_ok += env.total_reward > 0.99
+        n_ok += env.total_reward > SUCCESS_THRESHOLD
     phys_per_step = (env.world.n_physics_steps - phys0) / max(n_steps, 1)
-    env.set_seed(10001)
+    env.set_seed(first_seed(split))
     env.reset()
     phys, render = raw_rates(env)
     env.close()

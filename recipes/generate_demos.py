@@ -14,6 +14,7 @@ n_requested, n_saved, oracle_success_rate, seconds}.
 
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing as mp
 import os
@@ -29,22 +30,9 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lavaman_rl import keys  # noqa: E402
+from lavaman_rl.atomic import atomic_write_text  # noqa: E402
+from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed  # noqa: E402
 from lavaman_rl.data.demos import DemoStore  # noqa: E402
-
-SUCCESS = 0.99
-_FIRST_SEED = {"train": 0, "val": 1, "test": 10001}
-
-
-def cliport_seeds(split: str):
-    """CLIPort's seeds for ``split``: an endless iterator (train 0, 2, ...; val 1, 3, ...;
-    test 10001, 10003, ...)."""
-    if split not in _FIRST_SEED:
-        raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
-    s = _FIRST_SEED[split]
-    while True:
-        yield s
-        s += 2
-
 
 _ENV = None
 
@@ -96,14 +84,14 @@ def generate(task: str, split: str, n: int, out: str | os.PathLike, *, mode: str
     attempts = _read_attempts(attempts_path)
     done = set(attempts) | store.seeds()
     t0 = time.time()
-    seeds = (s for s in cliport_seeds(split) if s not in done)
+    seeds = (s for s in itertools.count(first_seed(split), 2) if s not in done)
     saved = len(store)
     bar = tqdm(total=n, initial=min(saved, n), desc=f"{task} {split}", disable=not progress)
     workers = max(1, int(workers))
 
     def record(seed, td, total):
         nonlocal saved
-        ok = total > SUCCESS
+        ok = total > SUCCESS_THRESHOLD
         if ok and saved < n:
             instr = [str(x) for x in td.get(keys.INSTRUCTION).tolist()]
             store.append(td, {"seed": seed, "task": task, "split": split, "mode": mode,
@@ -128,15 +116,13 @@ def generate(task: str, split: str, n: int, out: str | os.PathLike, *, mode: str
                 for result in pool.imap(oracle_episode, [next(seeds) for _ in range(k)]):
                     record(*result)
     bar.close()
-    n_ok = sum(1 for v in attempts.values() if v > SUCCESS)
+    n_ok = sum(1 for v in attempts.values() if v > SUCCESS_THRESHOLD)
     summary = {
         "task": task, "split": split, "n_requested": int(n), "n_saved": len(store),
         "oracle_success_rate": n_ok / len(attempts) if attempts else 0.0,
         "seconds": round(time.time() - t0, 3),
     }
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / "summary.json")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
     return summary
 
 

@@ -17,6 +17,7 @@ run, so they always match the demonstrations on disk.
 
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing as mp
 import os
@@ -33,21 +34,10 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lavaman_rl import keys  # noqa: E402
+from lavaman_rl.atomic import atomic_write_text  # noqa: E402
+from lavaman_rl.data.collect import FIRST_SEED, SUCCESS_THRESHOLD, first_seed  # noqa: E402
 from lavaman_rl.data.demos import DemoStore  # noqa: E402
 from lavaman_rl.data.pairs import PairWriter  # noqa: E402
-
-SUCCESS = 0.99
-
-
-def seed_list(split: str, start: int = 0):
-    """CLIPort seeds: train 0, 2, 4, ...; val 1, 3, 5, ...; test 10001, 10003, ..."""
-    base = {"train": 0, "val": 1, "test": 10001}
-    if split not in base:
-        raise ValueError(f"split must be train, val or test, got {split!r}")
-    s = base[split] + 2 * start
-    while True:
-        yield s
-        s += 2
 
 
 def run_episode(env, seed: int):
@@ -59,11 +49,9 @@ def run_episode(env, seed: int):
     return td, float(env.total_reward)
 
 
-def subgoal_pairs(td):
-    """``[(t_start, t_end, instruction)]``: sub-goals of an episode, split where the instruction
-    changes; the last one ends at the final step (successful episodes only)."""
-    instr = list(td.get(keys.INSTRUCTION).tolist()) if td.batch_size[0] > 1 else [td.get(keys.INSTRUCTION)]
-    instr = [i if isinstance(i, str) else str(i) for i in instr]
+def subgoal_pairs(td, instr: list[str]):
+    """``[(t_start, t_end, instruction)]``: sub-goals of an episode with step instructions ``instr``,
+    split where the instruction changes; the last one ends at the final step (successful episodes only)."""
     nxt = td.get(("next", keys.INSTRUCTION))
     nxt = list(nxt.tolist()) if td.batch_size[0] > 1 else [nxt]
     out, start = [], 0
@@ -85,19 +73,19 @@ def _worker(task: str, split: str, out: str, quota: int, rank: int, workers: int
     saved = sum(1 for s in done if _owner(s, split, workers) == rank)
     tried = ok = 0
     bar = tqdm(total=quota, initial=min(saved, quota), desc=f"{task}[{rank}]", disable=not progress, position=rank)
-    for i, seed in enumerate(seed_list(split)):
+    for i, seed in enumerate(itertools.count(first_seed(split), 2)):
         if saved >= quota or tried >= max_tries:
             break
         if i % workers != rank or seed in done:
             continue
         td, total = run_episode(env, seed)
         tried += 1
-        if total > SUCCESS:
+        if total > SUCCESS_THRESHOLD:
             ok += 1
             instr = [str(x) for x in (td.get(keys.INSTRUCTION).tolist() if td.batch_size[0] > 1
                                      else [td.get(keys.INSTRUCTION)])]
             store.append(td, {"seed": seed, "task": task, "split": split, "instructions": instr,
-                              "total_reward": total, "subgoals": subgoal_pairs(td)})
+                              "total_reward": total, "subgoals": subgoal_pairs(td, instr)})
             saved += 1
             bar.update(1)
     bar.close()
@@ -106,8 +94,7 @@ def _worker(task: str, split: str, out: str, quota: int, rank: int, workers: int
 
 
 def _owner(seed: int, split: str, workers: int) -> int:
-    base = {"train": 0, "val": 1, "test": 10001}[split]
-    return ((seed - base) // 2) % workers
+    return ((seed - FIRST_SEED[split]) // 2) % workers
 
 
 def generate_task(task: str, split: str, n: int, out: Path, workers: int, progress: bool = True) -> dict:
@@ -123,9 +110,7 @@ def generate_task(task: str, split: str, n: int, out: Path, workers: int, progre
     summary = {"task": task, "split": split, "n_requested": n, "n_saved": len(DemoStore(out / task)),
                "oracle_success_rate": (sum(r["ok"] for r in results) / tried) if tried else None,
                "episodes_tried_this_run": tried, "seconds": round(time.time() - t0, 2)}
-    tmp = out / task / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / task / "summary.json")
+    atomic_write_text(out / task / "summary.json", json.dumps(summary, indent=1))
     return summary
 
 

@@ -12,7 +12,6 @@ table), ``predictions.png`` (a few evaluation images with target and predicted b
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import hydra
@@ -20,6 +19,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from lavaman_rl.atomic import atomic_write
 from lavaman_rl.data.grounding import OCIDRefDataset, generate_synthetic
 from lavaman_rl.evaluate.grounding import evaluate_grounding, grounding_table
 from lavaman_rl.modules import load_lavaman, make_lavaman
@@ -60,10 +60,8 @@ def plot_predictions(dataset, preds: torch.Tensor, png: Path, n: int = 8) -> Non
         ax.axis("off")
     fig.suptitle("green: target, red: prediction", fontsize=9)
     fig.tight_layout()
-    tmp = png.with_name(f".{png.name}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=90))
     plt.close(fig)
-    os.replace(tmp, png)
 
 
 @hydra.main(config_path="config", config_name="grounding_ocid", version_base=None)

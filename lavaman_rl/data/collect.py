@@ -13,10 +13,23 @@ from tqdm import tqdm
 
 from lavaman_rl.data.demos import DemoStore
 
-__all__ = ["collect_oracle_demos", "SUCCESS_THRESHOLD"]
+__all__ = ["collect_oracle_demos", "SUCCESS_THRESHOLD", "FIRST_SEED", "first_seed", "split_seeds"]
 
 SUCCESS_THRESHOLD = 0.99
-_SPLIT_START = {"train": 0, "val": 1, "test": 10001}
+FIRST_SEED = {"train": 0, "val": 1, "test": 10001}
+
+
+def first_seed(split: str) -> int:
+    """The first CLIPort seed of ``split``; its seeds then step by 2."""
+    if split not in FIRST_SEED:
+        raise ValueError(f"split: expected one of {sorted(FIRST_SEED)}, got {split!r}")
+    return FIRST_SEED[split]
+
+
+def split_seeds(split: str, n: int) -> list[int]:
+    """CLIPort's first ``n`` seeds of ``split``: train 0, 2, 4, …; val 1, 3, 5, …; test 10001, 10003, …"""
+    start = first_seed(split)
+    return [start + 2 * i for i in range(n)]
 
 
 def collect_oracle_demos(task: str, split: str, n: int, root: str | os.PathLike, mode: str = "seen",
@@ -25,20 +38,17 @@ def collect_oracle_demos(task: str, split: str, n: int, root: str | os.PathLike,
     default ``3 n``); returns the store."""
     from lavaman_rl.envs.tabletop import OraclePolicy, TabletopEnv
 
-    if split not in _SPLIT_START:
-        raise ValueError(f"split: expected one of {sorted(_SPLIT_START)}, got {split!r}")
+    seeds = split_seeds(split, max_tries or 3 * n)
     store = DemoStore(root)
     have = store.seeds()
     if len(store) >= n:
         return store
     env = TabletopEnv(task=task, split=split, mode=mode)
-    tries = max_tries or 3 * n
     bar = tqdm(total=n, initial=len(store), desc=f"demos {task} [{split}]", disable=not progress, dynamic_ncols=True)
     try:
-        for i in range(tries):
+        for seed in seeds:
             if len(store) >= n:
                 break
-            seed = _SPLIT_START[split] + 2 * i
             if seed in have:
                 continue
             env.set_seed(seed)

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 
-from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.atomic import atomic_write, atomic_write_text
 
 __all__ = [
     "RAVENS_TASKS",
@@ -173,9 +172,5 @@ def plot_results(
         ax.set_yscale("log")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
     plt.close(fig)
-    os.replace(tmp, path)

@@ -18,21 +18,11 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.data.collect import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.evaluate.agent import AffordancePolicy, pixels_to_xyz
 from lavaman_rl.evaluate.tables import summarise, write_json
 
 __all__ = ["split_seeds", "run_episode", "evaluate_policy", "select_checkpoint", "evaluate_checkpoint"]
-
-SUCCESS_THRESHOLD = 0.99
-
-
-def split_seeds(split: str, n: int) -> list[int]:
-    """CLIPort's seeds: train 0, 2, 4, …; val 1, 3, 5, …; test 10001, 10003, …"""
-    start = {"train": 0, "val": 1, "test": 10001}
-    if split not in start:
-        raise ValueError(f"split: expected one of {sorted(start)}, got {split!r}")
-    return [start[split] + 2 * i for i in range(n)]
-
 
 def _make_env(task: str, split: str, mode: str | None):
     from lavaman_rl.envs.tabletop import TabletopEnv
@@ -107,12 +97,7 @@ def run_episode(env, policy: AffordancePolicy, seed: int, recorder=None, method:
 
 def _grid_xyz(rows: torch.Tensor, cols: torch.Tensor, height: torch.Tensor):
     """World points of pixel lists through one height map ``[H, W]`` → numpy ``[K, 3]``."""
-    from lavaman_rl.envs.tabletop.camera import BOUNDS, PIXEL_SIZE
-
-    x = BOUNDS[0, 0] + (cols.double() + 0.5) * PIXEL_SIZE
-    y = BOUNDS[1, 0] + (rows.double() + 0.5) * PIXEL_SIZE
-    z = height[rows, cols].double() + BOUNDS[2, 0]
-    return torch.stack([x, y, z], -1).numpy()
+    return pixels_to_xyz(torch.stack([rows, cols], -1), height.expand(len(rows), 1, *height.shape)).numpy()
 
 
 def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "test", n_episodes: int = 100,
@@ -170,7 +155,7 @@ def load_results(path: str | os.PathLike) -> dict:
     return json.loads(Path(path).read_text())
 
 
-__all__ += ["load_results", "write_json"]
+__all__ += ["load_results"]
 
 
 def finetune_and_evaluate(
@@ -211,7 +196,7 @@ def finetune_and_evaluate(
     ckpts = list_checkpoints(out)
     if select_on_val and len(ckpts) > 1 and n_val > 0:
         val_path = out / "val.json"
-        val = json.loads(val_path.read_text()) if val_path.is_file() else {}
+        val = load_results(val_path) if val_path.is_file() else {}
         if set(val) != {c.name for c in ckpts} or any(
             val[c.name].get(t, {}).get("n_episodes") != n_val for c in ckpts for t in tasks
         ):
@@ -222,7 +207,7 @@ def finetune_and_evaluate(
         best = ckpts[-1]
     res_path = out / "results.json"
     if res_path.is_file():
-        old = json.loads(res_path.read_text())
+        old = load_results(res_path)
         if old.get("checkpoint") == best.name and all(old.get(t, {}).get("n_episodes") == n_test for t in tasks):
             return old
     episodes = out / "episodes.jsonl"

@@ -38,6 +38,7 @@ from lavaman_rl.modules.heads.affordance import (
 )
 from lavaman_rl.train.augment import augment_batch
 from lavaman_rl.train.checkpoint import truncate_metrics
+from lavaman_rl.train.pretrain import warmup_cosine
 
 __all__ = [
     "FinetuneConfig",
@@ -84,7 +85,6 @@ class AffordanceDemos:
             stores = [stores]
         self.episodes: list[tuple[TensorDict, dict]] = []
         self.index: list[tuple[int, int]] = []
-        self.tasks: list[str] = []
         self._texts: dict[int, list[str]] = {}
         picks, places = [], []
         for s in stores:
@@ -101,7 +101,6 @@ class AffordanceDemos:
                 self.episodes.append((td, meta))
                 for t in range(td.batch_size[0]):
                     self.index.append((e, t))
-                    self.tasks.append(str(meta.get("task", store.root.name)))
                 picks.append(td.get(keys.ACTION_PICK).float())
                 places.append(td.get(keys.ACTION_PLACE).float())
         pick, place = torch.cat(picks), torch.cat(places)
@@ -196,13 +195,6 @@ def list_checkpoints(out_dir: str | os.PathLike) -> list[Path]:
     )
 
 
-def _lr_factor(step: int, cfg: FinetuneConfig) -> float:
-    if step < cfg.warmup:
-        return (step + 1) / cfg.warmup
-    t = (step - cfg.warmup) / max(cfg.steps - cfg.warmup, 1)
-    return 0.5 * (1 + math.cos(math.pi * min(t, 1.0))) * 0.9 + 0.1
-
-
 def _optimizer(model: LavaManAffordance, cfg: FinetuneConfig) -> torch.optim.Optimizer:
     groups = [{"params": list(model.head.parameters()), "lr": cfg.lr}]
     bb = [p for p in model.backbone.parameters() if p.requires_grad]
@@ -264,6 +256,8 @@ def finetune(
         model.freeze_backbone = True
         model.backbone.requires_grad_(False)
     opt = _optimizer(model, cfg)
+    params = [p for g in opt.param_groups for p in g["params"]]
+    lr_factor = warmup_cosine(cfg.warmup, cfg.steps, 0.1)
     step = 0
     ckpts = list_checkpoints(out) if resume else []
     metrics_path = out / "metrics.jsonl"
@@ -290,7 +284,7 @@ def finetune(
     with open(metrics_path, "a") as mf:
         while step < cfg.steps:
             for g in opt.param_groups:
-                g["lr"] = g["base_lr"] * _lr_factor(step, cfg)
+                g["lr"] = g["base_lr"] * lr_factor(step)
             idx = torch.randint(len(data), (cfg.batch_size,), generator=gen).tolist()
             td = data.batch(idx)
             if cfg.augment:
@@ -309,9 +303,7 @@ def finetune(
             loss = l_pick + l_place
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            gnorm = torch.nn.utils.clip_grad_norm_(
-                [p for g in opt.param_groups for p in g["params"]], cfg.grad_clip if cfg.grad_clip > 0 else float("inf")
-            )
+            gnorm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else float("inf"))
             opt.step()
             step += 1
             bar.update(1)

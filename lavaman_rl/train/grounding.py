@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write
 from lavaman_rl.data.grounding import collate
 from lavaman_rl.modules import encoder_fusion
 from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head
@@ -86,7 +87,7 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
     for step in bar:
         if cfg.freeze_backbone:
             idx = torch.randint(len(feats), (cfg.batch,), generator=gen)
-            td = feats[idx].clone()
+            td = feats[idx]
         else:
             idx = torch.randint(len(train_set), (cfg.batch,), generator=gen)
             td = backbone(collate([train_set[int(i)] for i in idx]))
@@ -101,8 +102,7 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
             with open(out / "metrics.jsonl", "a") as f:
                 f.write(json.dumps({"step": step, "loss": loss.item(), "lr": sched.get_last_lr()[0]}) + "\n")
     if out is not None:
-        tmp = out / ".box_head.safetensors.tmp"
-        save_file({k: v.detach().contiguous() for k, v in head.state_dict().items()}, str(tmp))
-        os.replace(tmp, out / "box_head.safetensors")
+        state = {k: v.detach().contiguous() for k, v in head.state_dict().items()}
+        atomic_write(out / "box_head.safetensors", lambda tmp: save_file(state, tmp))
         (out / "grounding_config.json").write_text(json.dumps(asdict(cfg), indent=2))
     return backbone, head
