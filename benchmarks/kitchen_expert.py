@@ -12,7 +12,7 @@ import argparse
 import torch
 
 from lavaman_rl import keys
-from lavaman_rl.data.kitchen_demos import TASKS_INDEX
+from lavaman_rl.data.kitchen_demos import demo_seed
 from lavaman_rl.envs.kitchen import TASKS, KitchenEnv
 from lavaman_rl.envs.kitchen_expert import KitchenExpert
 
@@ -27,7 +27,7 @@ def main() -> None:
         env = KitchenEnv(task, views=())
         ok, lens, failed = 0, [], []
         for i in range(args.seeds):
-            seed = 10_000 * TASKS_INDEX[task] + i
+            seed = demo_seed(task, i)
             env.set_seed(seed)
             td = env.rollout(env.horizon, KitchenExpert(env, seed=seed), break_when_any_done=True)
             success = bool(td.get(("next", keys.SUCCESS)).any())

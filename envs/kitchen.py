@@ -265,18 +265,6 @@ class KitchenEnv(EnvBase):
             out[image_key(v, self.views)] = img.permute(2, 0, 1).contiguous()
         return out
 
-    def is_success(self) -> bool:
-        """The task-completion signal of the current state (joint state within 0.3 of the goal)."""
-        from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
-            BONUS_THRESH,
-            OBS_ELEMENT_GOALS,
-            OBS_ELEMENT_INDICES,
-        )
-
-        e = self.task.element
-        dist = np.linalg.norm(self.data.qpos[OBS_ELEMENT_INDICES[e]] - OBS_ELEMENT_GOALS[e])
-        return bool(dist < BONUS_THRESH)
-
     # -- EnvBase --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         import mujoco

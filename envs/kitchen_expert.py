@@ -35,9 +35,6 @@ from .kitchen import KitchenEnv
 __all__ = ["KitchenExpert"]
 
 _DT = 0.08  # seconds per env step
-# env velocity = 2 * action, but the joint position servos cover only about half of each commanded
-# step within 0.08 s, so one unit of action moves a joint by ~1 rad/s
-_ACT_SCALE = 1.0
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -53,18 +50,33 @@ def _rot_about(p: np.ndarray, anchor: np.ndarray, axis: np.ndarray, angle: float
     return anchor + _rot(axis, angle) @ (p - anchor)
 
 
+def _rot_err(R_goal: np.ndarray, R_cur: np.ndarray) -> np.ndarray:
+    """Rotation vector [3] (world frame, rad) that turns ``R_cur`` into ``R_goal``."""
+    q, w = np.zeros(4), np.zeros(3)
+    mujoco.mju_mat2Quat(q, (R_goal @ R_cur.T).reshape(-1))
+    mujoco.mju_quat2Vel(w, q, 1.0)
+    return w
+
+
+def _dls(J: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares: joint step for the task-space error ``err`` of Jacobian ``J [6, n]``."""
+    return J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+
+
 @dataclass
 class _Phase:
-    """target(s) -> (position [3], rotation [3,3] relative to start, gripper +1 open / -1 close);
-    done(s) -> bool ends the phase; max_steps bounds it.
+    """target(s) -> (position [3], rotation [3,3] relative to start, gripper +1 open / -1 close).
 
-    ``joint=True``: move in joint space to an IK solution of the target (solved once, when the phase
-    starts); the phase ends when every joint is within ``_JOINT_TOL`` of it."""
+    ``control``: ``"site"`` moves the ``end_effector`` site with the velocity controller, ``"tip"``
+    the finger-pad point ``tip()`` with the exact controller, ``"joint"`` moves in joint space to an
+    IK solution of the target (solved once, when the phase starts). The phase ends after
+    ``max_steps``, or once the moved point is within ``tol`` of the target position (``"joint"``:
+    every joint within ``_JOINT_TOL`` of its goal; ``tol=None``: only ``max_steps``)."""
 
     target: Callable
-    done: Callable
     max_steps: int
-    joint: bool = False
+    tol: float | None = None
+    control: str = "site"
     q_goal: np.ndarray | None = None
 
 
@@ -116,18 +128,12 @@ class KitchenExpert:
     def qpos(self, joint: str) -> float:
         return float(self.d.joint(joint).qpos[0])
 
-    def near(self, p: np.ndarray, tol: float = 0.015) -> bool:
-        return bool(np.linalg.norm(self.ee() - p) < tol)
-
     def reset(self) -> None:
         """Restart the plan from the current (reset) state: hinge anchors, axes, start orientation."""
         mujoco.mj_kinematics(self.m, self.d)
         self.k = 0
         self.steps_in_phase = 0
         self.R0 = self.d.site_xmat[self._ee].reshape(3, 3).copy()
-        # the door plan targets the finger pads (tip) with the exact controller; the others the
-        # end-effector site with the velocity controller
-        self.precise = self.env.task_name == "open_door"
         self.phases = getattr(self, f"_plan_{self.env.task_name}")()
 
     # -- control --------------------------------------------------------------------------------
@@ -141,12 +147,7 @@ class KitchenExpert:
         speed = np.linalg.norm(v)
         if speed > max_speed:
             v *= max_speed / speed
-        R_cur = self.d.site_xmat[self._ee].reshape(3, 3)
-        R_err = (rot @ self.R0) @ R_cur.T
-        q = np.zeros(4)
-        mujoco.mju_mat2Quat(q, R_err.reshape(-1))
-        w = np.zeros(3)
-        mujoco.mju_quat2Vel(w, q, 1.0)
+        w = _rot_err(rot @ self.R0, self.d.site_xmat[self._ee].reshape(3, 3))
         w = np.clip(w / _DT * 0.4, -1.5, 1.5)
         err = np.concatenate([v, w])
         q = self.d.qpos[:7]
@@ -155,7 +156,7 @@ class KitchenExpert:
         dq = np.zeros(7)
         for _ in range(3):  # lock joints that would cross a limit, re-solve with the others
             Jf = J[:, free]
-            dq_f = Jf.T @ np.linalg.solve(Jf @ Jf.T + 0.05**2 * np.eye(6), err)
+            dq_f = _dls(Jf, err, 0.05**2)
             # nullspace pull towards the nominal posture keeps the arm away from its limits
             null = np.eye(Jf.shape[1]) - np.linalg.pinv(Jf) @ Jf
             dq_f += null @ (self.null_gain * (self._q_nom[free] - q[free]))
@@ -181,17 +182,13 @@ class KitchenExpert:
         lo, hi = self._limits[:, 0] + margin, self._limits[:, 1] - margin
         rate, damping = (0.3, 1e-3) if iters > 10 else (1.0, 1e-4)
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        quat, w = np.zeros(4), np.zeros(3)
         for _ in range(iters):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             p = self.tip(d)
             mujoco.mj_jac(m, d, jacp, jacr, p, m.site_bodyid[self._ee])
-            mujoco.mju_mat2Quat(quat, (R @ d.site_xmat[self._ee].reshape(3, 3).T).reshape(-1))
-            mujoco.mju_quat2Vel(w, quat, 1.0)
-            err = np.concatenate([tip - p, w])
-            J = np.vstack([jacp[:, :7], jacr[:, :7]])
-            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+            err = np.concatenate([tip - p, _rot_err(R, d.site_xmat[self._ee].reshape(3, 3))])
+            dq = _dls(np.vstack([jacp[:, :7], jacr[:, :7]]), err, damping)
             d.qpos[:7] = np.clip(d.qpos[:7] + rate * dq, lo, hi)
         return d.qpos[:7].copy()
 
@@ -205,9 +202,7 @@ class KitchenExpert:
         if n > speed * _DT:
             step *= speed * _DT / n
         R_cur = self.d.site_xmat[self._ee].reshape(3, 3)
-        quat, w = np.zeros(4), np.zeros(3)
-        mujoco.mju_mat2Quat(quat, ((rot @ self.R0) @ R_cur.T).reshape(-1))
-        mujoco.mju_quat2Vel(w, quat, 1.0)
+        w = _rot_err(rot @ self.R0, R_cur)
         angle = np.linalg.norm(w)
         R_goal = _rot(w / angle, min(angle, turn * _DT)) @ R_cur if angle > 1e-9 else R_cur
         q = self._solve_pose(cur + step, R_goal, iters=4, margin=0.02)
@@ -217,25 +212,32 @@ class KitchenExpert:
             a *= 0.9 / peak
         return a + self._gravity()
 
+    def _goal_posture(self, ph: _Phase) -> np.ndarray:
+        """The joint phase's IK solution [7], solved on first use (when the phase starts)."""
+        if ph.q_goal is None:
+            pos, rot, _ = ph.target(self)
+            ph.q_goal = self._solve_pose(pos, rot @ self.R0)
+        return ph.q_goal
+
     def _joint_move(self, ph: _Phase) -> np.ndarray:
         """Arm action [7] towards the phase's IK solution (joint speed ≤ 1.2 rad/s)."""
-        self._joint_done(ph)  # solves the goal posture if the phase has none yet
-        v = (ph.q_goal - self.d.qpos[:7]) / _DT * 0.5
+        v = (self._goal_posture(ph) - self.d.qpos[:7]) / _DT * 0.5
         v *= min(1.0, 1.2 / max(np.abs(v).max(), 1e-9))
         return v / _JOINT_SPEED + self._gravity()
 
-    def _joint_done(self, ph: _Phase) -> bool:
-        if ph.q_goal is None:  # first step of the phase: solve for the goal posture
-            pos, rot, _ = ph.target(self)
-            ph.q_goal = self._solve_pose(pos, rot @ self.R0)
-        return bool(np.abs(ph.q_goal - self.d.qpos[:7]).max() < _JOINT_TOL)
+    def _done(self, ph: _Phase) -> bool:
+        if ph.control == "joint":
+            return bool(np.abs(self._goal_posture(ph) - self.d.qpos[:7]).max() < _JOINT_TOL)
+        if ph.tol is None:
+            return False
+        point = self.tip() if ph.control == "tip" else self.ee()
+        return bool(np.linalg.norm(point - ph.target(self)[0]) < ph.tol)
 
     def action(self) -> np.ndarray:
         """The next action (float64 [9] in [-1, 1]) for the current simulator state."""
         while self.k < len(self.phases) - 1:
             ph = self.phases[self.k]
-            done = self._joint_done(ph) if ph.joint else ph.done(self)
-            if done or self.steps_in_phase >= ph.max_steps:
+            if self._done(ph) or self.steps_in_phase >= ph.max_steps:
                 self.k += 1
                 self.steps_in_phase = 0
             else:
@@ -244,12 +246,12 @@ class KitchenExpert:
         pos, rot, grip = ph.target(self)
         self.steps_in_phase += 1
         a = np.zeros(9)
-        if ph.joint:
+        if ph.control == "joint":
             a[:7] = self._joint_move(ph)
-        elif self.precise:
+        elif ph.control == "tip":
             a[:7] = self._ik_tip(pos, rot)
         else:
-            a[:7] = self._ik(pos, rot) / _ACT_SCALE
+            a[:7] = self._ik(pos, rot)
         a[7:] = grip
         a[:7] += self.rng.normal(0.0, self.noise, size=7)
         return np.clip(a, -1.0, 1.0)
@@ -273,55 +275,58 @@ class KitchenExpert:
         pre = lambda s: s.site(site) + off + standoff * self._Y  # noqa: E731
         at = lambda s: s.site(site) + off  # noqa: E731
         return [
-            _Phase(lambda s: (pre(s), R, grip), lambda s: s.near(pre(s), pre_tol), 30),
-            _Phase(lambda s: (at(s), R, grip), lambda s: s.near(at(s), at_tol), 10),
+            _Phase(lambda s: (pre(s), R, grip), 30, pre_tol),
+            _Phase(lambda s: (at(s), R, grip), 10, at_tol),
         ]
 
     def _grasp(self, hold):
-        return _Phase(lambda s: (hold(s), self._I, -1.0), lambda s: False, 4)
+        return _Phase(lambda s: (hold(s), self._I, -1.0), 4)
 
     def _plan_slide_door(self):
         # push the handle of the sliding door to the right (+x)
+        site = self.env.task.site
         off = np.array([-0.07, 0.0, 0.0])
-        ph = self._approach("slide_site", off, grip=-1.0)
-        push = lambda s: s.site("slide_site") + off + np.array([0.12, 0.0, 0.0])  # noqa: E731
-        ph.append(_Phase(lambda s: (push(s), self._I, -1.0), lambda s: False, 10**6))
+        ph = self._approach(site, off, grip=-1.0)
+        push = lambda s: s.site(site) + off + np.array([0.12, 0.0, 0.0])  # noqa: E731
+        ph.append(_Phase(lambda s: (push(s), self._I, -1.0), 10**6))
         return ph
 
     def _plan_flip_switch(self):
         # the switch lever turns about z and its tip moves towards -x: push it from its right side,
         # raising the target by the fingers' sag below the lever (contact pushes them down)
+        site = self.env.task.site
         off = np.array([0.07, 0.0, 0.01])
-        ph = self._approach("light_site", off, grip=-1.0, at_tol=0.012)
+        ph = self._approach(site, off, grip=-1.0, at_tol=0.012)
 
         def push(s):
-            p = s.site("light_site")
+            p = s.site(site)
             sag = p[2] - s.ee()[2]
             return p + off + np.array([-0.16, 0.0, 1.5 * sag]), self._I, -1.0
 
-        ph.append(_Phase(push, lambda s: False, 10**6))
+        ph.append(_Phase(push, 10**6))
         return ph
 
     def _plan_turn_knob(self):
         # grasp the knob, then turn the wrist about the knob's axis (the knob follows)
+        site = self.env.task.site
         axis = self.d.joint("knob_Joint_2").xaxis.copy()
-        ph = self._approach("knob2_site", np.zeros(3), pre_tol=0.025)  # the knob is small: align first
+        ph = self._approach(site, np.zeros(3), pre_tol=0.025)  # the knob is small: align first
 
         def hold(s):
-            s._hold = s.site("knob2_site")
+            s._hold = s.site(site)
             return s._hold, self._I, -1.0
 
         def turn(s):
             return s._hold, _rot(axis, s.qpos("knob_Joint_2") - 0.35), -1.0
 
-        ph.append(_Phase(hold, lambda s: False, 4))
-        ph.append(_Phase(turn, lambda s: False, 10**6))
+        ph.append(_Phase(hold, 4))
+        ph.append(_Phase(turn, 10**6))
         return ph
 
     def _plan_open_microwave(self):
         """Grasp the microwave handle, then pull it along its arc about the hinge (0.2 rad ahead), the
         hand turning by half the door angle."""
-        site, joint, off = "microhandle_site", "microwave", np.zeros(3)
+        site, joint, off = self.env.task.site, "microwave", np.zeros(3)
         anchor = self.d.joint(joint).xanchor.copy()
         axis = self.d.joint(joint).xaxis.copy()
         ph = self._approach(site, off)
@@ -333,7 +338,7 @@ class KitchenExpert:
             p[2] = s.site(site)[2] + off[2]
             return p, _rot(axis, 0.5 * s.qpos(joint)), -1.0
 
-        ph.append(_Phase(pull, lambda s: False, 10**6))
+        ph.append(_Phase(pull, 10**6))
         return ph
 
     def _plan_open_door(self):
@@ -342,6 +347,7 @@ class KitchenExpert:
         horizontally across the bar, so that one finger sits between bar and door and the pull presses
         on it. The hand keeps its orientation while the bar turns inside the grasp (the bar is a
         cylinder about a vertical axis, parallel to the hinge)."""
+        site = self.env.task.site
         joint = "right_hinge_cabinet"
         anchor = self.d.joint(joint).xanchor.copy()
         up = np.array([0.0, 0.0, 1.0])
@@ -351,18 +357,17 @@ class KitchenExpert:
         across /= np.linalg.norm(across)
         R = np.stack([np.cross(across, along), across, along], 1) @ self.R0.T  # relative to the start
         door = lambda s: _rot(up, s.qpos(joint))  # noqa: E731
-        grasp = lambda s: s.site("hinge_site2") + np.array([0.0, 0.0, self.door_dz])  # noqa: E731
+        grasp = lambda s: s.site(site) + np.array([0.0, 0.0, self.door_dz])  # noqa: E731
         # pre-grasp: the fingers 10 cm back along themselves (the bar then slides in between them),
         # reached from 5 cm nearer the robot
         pre = lambda s: grasp(s) - door(s) @ (0.10 * along)  # noqa: E731
         pre_near = lambda s: pre(s) - np.array([0.0, 0.05, 0.0])  # noqa: E731
-        near = lambda p, tol: (lambda s: bool(np.linalg.norm(s.tip() - p(s)) < tol))  # noqa: E731
         return [
-            _Phase(lambda s: (pre_near(s), R, 1.0), lambda s: False, 50, joint=True),
-            _Phase(lambda s: (pre_near(s), R, 1.0), near(pre_near, 0.02), 10),
-            _Phase(lambda s: (pre(s), R, 1.0), near(pre, 0.02), 10),
-            _Phase(lambda s: (grasp(s), R, 1.0), near(grasp, 0.01), 20),
-            _Phase(lambda s: (grasp(s), R, -1.0), lambda s: False, 4),
+            _Phase(lambda s: (pre_near(s), R, 1.0), 50, control="joint"),
+            _Phase(lambda s: (pre_near(s), R, 1.0), 10, 0.02, "tip"),
+            _Phase(lambda s: (pre(s), R, 1.0), 10, 0.02, "tip"),
+            _Phase(lambda s: (grasp(s), R, 1.0), 20, 0.01, "tip"),
+            _Phase(lambda s: (grasp(s), R, -1.0), 4, control="tip"),
             # pull the bar along its arc about the hinge, 0.1 rad ahead
-            _Phase(lambda s: (_rot_about(grasp(s), anchor, up, 0.1), R, -1.0), lambda s: False, 10**6),
+            _Phase(lambda s: (_rot_about(grasp(s), anchor, up, 0.1), R, -1.0), 10**6, control="tip"),
         ]

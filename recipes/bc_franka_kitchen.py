@@ -96,9 +96,10 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, l
     key = (name, task, view)
     if path.is_file():
         return json.loads(path.read_text()), log_step
+    demos = task_demos(store, task, cfg.demos.per_task)
     if key not in feats:
         tr = LavaManTransform(model, pool=cfg.pool)
-        feats[key] = bc_dataset(task_demos(store, task, cfg.demos.per_task), view, tr)
+        feats[key] = bc_dataset(demos, view, tr)
         evaluators[key] = KitchenEvaluator(model, task, view, pool=cfg.pool)
     ev = evaluators[key]
     torch.manual_seed(seed)
@@ -116,7 +117,7 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, l
 
     rows = train_bc(policy, feats[key], bc, evaluate=evaluate, metrics_path=Path(cfg.out) / "metrics.jsonl",
                     desc=f"{slug}:{task}:{view}:{seed}")
-    run = {"backbone": name, "task": task, "view": view, "seed": seed, "demos": len(task_demos(store, task, cfg.demos.per_task)),
+    run = {"backbone": name, "task": task, "view": view, "seed": seed, "demos": len(demos),
            "evals": [{"step": r["step"], "success": r["success"], "loss": r["loss"]} for r in rows]}
     write_json(run, path)
     return run, state["log_step"]

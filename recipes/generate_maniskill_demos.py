@@ -26,6 +26,7 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lavaman_rl import keys  # noqa: E402
+from lavaman_rl.atomic import atomic_write_text  # noqa: E402
 from lavaman_rl.data.demos import DemoStore  # noqa: E402
 from lavaman_rl.data.pairs import PairWriter  # noqa: E402
 from lavaman_rl.envs.maniskill import ManiSkillEnv  # noqa: E402
@@ -36,7 +37,8 @@ def generate(cfg: DictConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     store = DemoStore(out / "episodes")
     log = out / "attempts.jsonl"
-    tried = {json.loads(x)["seed"]: json.loads(x)["saved"] for x in log.read_text().splitlines()} if log.exists() else {}
+    rows = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
+    tried = {r["seed"]: r["saved"] for r in rows}
     env = ManiSkillEnv(cfg.task, pixels=True, image_size=tuple(cfg.image_size), control_mode="pd_joint_pos")
     t0 = time.time()
     bar = tqdm(total=cfg.n, initial=min(len(store), cfg.n), desc=f"{cfg.task} demos")
@@ -66,7 +68,7 @@ def generate(cfg: DictConfig) -> dict:
         tmp.rename(out / "pairs")
     summary = {"task": cfg.task, "n_requested": cfg.n, "n_saved": len(store),
                "planner_success_rate": sum(tried.values()) / max(len(tried), 1), "seconds": round(time.time() - t0, 1)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     print(json.dumps(summary))
     return summary
 

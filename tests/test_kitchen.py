@@ -54,11 +54,11 @@ def test_env_specs_and_step():
 
 @pytest.mark.parametrize("task", list(TASKS))
 def test_expert_succeeds(task):
-    from lavaman_rl.data.kitchen_demos import TASKS_INDEX
+    from lavaman_rl.data.kitchen_demos import demo_seed
     from lavaman_rl.envs.kitchen_expert import KitchenExpert
 
     env = KitchenEnv(task, views=())
-    for seed in (10_000 * TASKS_INDEX[task] + 1, 10_000 * TASKS_INDEX[task] + 2):  # demo-generator seeds
+    for seed in (demo_seed(task, 1), demo_seed(task, 2)):  # demo-generator seeds
         env.set_seed(seed)
         td = env.rollout(env.horizon, KitchenExpert(env, seed=seed), break_when_any_done=True)
         assert td["next", keys.SUCCESS].any(), f"{task} seed {seed}: expert failed in {td.batch_size[0]} steps"

@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.images import resize_uint8
 from lavaman_rl.envs.kitchen import TASKS, VIEWS, KitchenEnv, image_key
 
 __all__ = [
@@ -39,6 +40,11 @@ __all__ = [
 # R3M's relay-kitchen camera names → this project's views
 R3M_CAMERAS = {"left_cap2": "left_cap", "right_cap2": "right_cap"}
 TASKS_INDEX = {t: i for i, t in enumerate(TASKS)}
+
+
+def demo_seed(task: str, i: int, seed: int = 0) -> int:
+    """Seed of the ``i``-th demo attempt of ``task`` (task blocks of 10,000 seeds, offset by ``seed``)."""
+    return seed + 10_000 * TASKS_INDEX[task] + i
 
 
 def demo_image_key(view: str) -> tuple[str, str]:
@@ -97,7 +103,7 @@ def generate_kitchen_demos(root: str | os.PathLike, tasks=tuple(TASKS), per_task
     tried = {(m.get("task"), m.get("seed")) for m in metas}
     todo = sum(max(0, per_task - have[t]) for t in tasks)
     bar = tqdm(total=todo, desc="kitchen demos", disable=todo == 0)
-    for k, task in enumerate(tasks):
+    for task in tasks:
         if have[task] >= per_task:
             continue
         env = KitchenEnv(task, views=tuple(views))
@@ -105,7 +111,7 @@ def generate_kitchen_demos(root: str | os.PathLike, tasks=tuple(TASKS), per_task
             for i in range(max_attempts * per_task):
                 if have[task] >= per_task:
                     break
-                s = seed + 10_000 * TASKS_INDEX[task] + i
+                s = demo_seed(task, i, seed)
                 if (task, s) in tried:
                     continue
                 steps, meta = record_demo(task, s, views, noise, env=env)
@@ -142,10 +148,8 @@ def _resize_crop(images: np.ndarray, size: int = 224, resize: int = 256) -> torc
         raise ValueError(f"images: expected uint8 [T, H, W, 3], got {images.dtype} {list(images.shape)}")
     x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2)
     h, w = x.shape[-2:]
-    if min(h, w) != resize:
-        s = resize / min(h, w)
-        x = torch.nn.functional.interpolate(x.float(), size=(round(h * s), round(w * s)), mode="bilinear",
-                                            antialias=True, align_corners=False).round().clamp(0, 255).to(torch.uint8)
+    s = resize / min(h, w)
+    x = resize_uint8(x, (round(h * s), round(w * s)))
     h, w = x.shape[-2:]
     top, left = (h - size) // 2, (w - size) // 2
     return x[..., top : top + size, left : left + size].contiguous()

@@ -14,6 +14,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import TransformedEnv
 
 from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write
 from lavaman_rl.envs.kitchen import VIEWS, KitchenEnv, image_key
 from lavaman_rl.transforms import LavaManTransform
 
@@ -142,9 +143,6 @@ def plot_success(runs: list[dict], png) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from pathlib import Path
-    import os
-    import tempfile
 
     tasks = [t for t in TABLE_COLUMNS if any(r["task"] == t for r in runs)]
     fig, axes = plt.subplots(1, len(tasks), figsize=(3.2 * len(tasks), 2.8), squeeze=False)
@@ -161,9 +159,5 @@ def plot_success(runs: list[dict], png) -> None:
     axes[0][0].set_ylabel("success (%)")
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
-    png = Path(png)
-    fd, tmp = tempfile.mkstemp(dir=png.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=100)
+    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=100))
     plt.close(fig)
-    os.replace(tmp, png)

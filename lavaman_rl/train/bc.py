@@ -62,13 +62,13 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
     rows: list[dict] = []
     running = 0.0
     bar = tqdm(range(1, cfg.steps + 1), desc=desc, leave=False, mininterval=2.0)
+    inputs = data.exclude(keys.ACTION)
     outer_threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    policy.train()
     for step in bar:
-        torch.set_num_threads(cfg.threads)
-        policy.train()
         idx = torch.randint(n, (cfg.batch_size,), generator=gen)
-        batch = data[idx]
-        pred = policy(batch.exclude(keys.ACTION)).get(keys.ACTION)
+        pred = policy(inputs[idx]).get(keys.ACTION)
         loss = torch.nn.functional.mse_loss(pred, target[idx])
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -82,6 +82,8 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
                 torch.set_num_threads(outer_threads)  # rollouts run the backbone
                 policy.eval()
                 row.update(evaluate(policy, step))
+                torch.set_num_threads(cfg.threads)
+                policy.train()
             rows.append(row)
             if metrics is not None:
                 _append_jsonl(metrics, {"run": desc, **row})
