@@ -37,7 +37,7 @@ from lavaman_rl import keys  # noqa: E402
 from lavaman_rl.atomic import atomic_write_text  # noqa: E402
 from lavaman_rl.data.collect import FIRST_SEED, SUCCESS_THRESHOLD, first_seed  # noqa: E402
 from lavaman_rl.data.demos import DemoStore  # noqa: E402
-from lavaman_rl.data.pairs import PairWriter  # noqa: E402
+from lavaman_rl.data.pairs import PairWriter, instructions_of  # noqa: E402
 
 
 def run_episode(env, seed: int):
@@ -82,8 +82,7 @@ def _worker(task: str, split: str, out: str, quota: int, rank: int, workers: int
         tried += 1
         if total > SUCCESS_THRESHOLD:
             ok += 1
-            instr = [str(x) for x in (td.get(keys.INSTRUCTION).tolist() if td.batch_size[0] > 1
-                                     else [td.get(keys.INSTRUCTION)])]
+            instr = instructions_of(td)
             store.append(td, {"seed": seed, "task": task, "split": split, "instructions": instr,
                               "total_reward": total, "subgoals": subgoal_pairs(td, instr)})
             saved += 1

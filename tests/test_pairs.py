@@ -133,3 +133,11 @@ def test_partial_shards_invisible_and_concurrent_writers(tmp_path):
             w.add(_img(8, 8, 0), _img(8, 8, 1), "lost", "s")
             raise RuntimeError("boom")
     assert len(PairDataset(tmp_path)) == 2
+
+
+def test_instructions_of_one_step_episode():
+    """A one-step rollout stores its instruction as a NonTensorStack of one: the string, not its repr."""
+    from tensordict import NonTensorData, NonTensorStack, TensorDict
+
+    td = TensorDict({keys.INSTRUCTION: NonTensorStack(NonTensorData("put the red block in the bowl"))}, [1])
+    assert instructions_of(td) == ["put the red block in the bowl"]
