@@ -4,7 +4,8 @@ For each preset: samples/s of a full train step (forward, masked-patch loss, bac
 at 224×224, goal mask 0.95, and the achieved GFLOP/s (FLOPs of one step counted with
 ``torch.utils.flop_counter.FlopCounterMode``) as a fraction of the matmul GFLOP/s of the same dtype
 measured in the same run. Text features come from the frozen MiniLM tower through the
-per-instruction cache (warm after the first step, as in pre-training).
+per-instruction cache (warm after the first step, as in pre-training); presets with
+``text_pad_features`` (``ref``, ``b16``) get 77 MiniLM tokens, as CLIP's 77 would be.
 
     python benchmarks/model_throughput.py            # tiny, ref, b16
     python benchmarks/model_throughput.py --quick    # short run
@@ -24,7 +25,7 @@ from tensordict import TensorDict
 from torch.utils.flop_counter import FlopCounterMode
 
 from lavaman_rl import keys
-from lavaman_rl.modules import make_lavaman, make_text_encoder
+from lavaman_rl.modules import PRESETS, make_lavaman, make_text_encoder
 from pretrain_throughput import matmul_peak  # benchmarks/ is on sys.path when run as a script
 
 INSTRUCTIONS = ["put the red block in the green bowl", "pack the yellow toy into the brown box",
@@ -83,13 +84,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="append results as JSON lines to this file")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    text = make_text_encoder("minilm")
+    texts = {}  # one MiniLM tower per padding mode, shared by the presets
     mm = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
     rows = []
     for preset in args.presets.split(","):
         big = preset in ("b16", "ref", "small")
         batch = (2 if args.quick else 8) if big else 8
         steps = (1 if args.quick else 2) if big else (3 if args.quick else 10)
+        pad = PRESETS[preset].get("text_pad_features", False)
+        text = texts.setdefault(pad, make_text_encoder("minilm", pad_features=pad))
         for bf16 in (False, True):
             r = bench(preset, text, batch, steps, bf16)
             rows.append(r)

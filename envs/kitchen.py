@@ -283,9 +283,14 @@ class KitchenEnv(EnvBase):
         return self._observe(proprio, False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION).detach().cpu().numpy().astype(np.float64)
-        if action.shape != (9,):
-            raise ValueError(f"action: expected shape (9,), got {tuple(action.shape)}")
+        a = tensordict.get(keys.ACTION)
+        if not isinstance(a, torch.Tensor) or not a.dtype.is_floating_point:
+            raise TypeError(f"action: expected a float tensor of shape (9,), got {getattr(a, 'dtype', type(a).__name__)}")
+        if tuple(a.shape) != (9,):
+            raise ValueError(f"action: expected shape (9,), got {tuple(a.shape)}")
+        if not torch.isfinite(a).all():
+            raise ValueError(f"action: expected finite values, got {a.tolist()}")
+        action = a.detach().cpu().numpy().astype(np.float64)
         obs, reward, terminated, _, info = self._gym.step(action)
         self._t += 1
         success = self.task.element in info["episode_task_completions"]

@@ -1,9 +1,11 @@
 """Atomic file writes: write to a temporary file in the same directory, then rename over the target,
-so a crash never leaves a half-written file where a complete one is expected. A leaf module (imports
-nothing of the project), usable from every layer."""
+so a crash never leaves a half-written file where a complete one is expected; and :func:`read_json`,
+which names the file when it is missing or corrupt. A leaf module (imports nothing of the project),
+usable from every layer."""
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -28,3 +30,15 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Pat
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file"):
+    """Parsed JSON of ``path``; ``FileNotFoundError`` / ``ValueError`` naming the file (and ``what``
+    it should hold) when it is missing, unreadable or not valid JSON."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{what} {str(path)!r} is corrupt (not valid JSON: {e})") from e

@@ -42,6 +42,9 @@ SUCCESS = "success"
 EMBEDDING = ("lavaman", "embedding")  # float [B, E] frozen feature for policies
 AFFORD_PICK_PIX = ("affordance", "pick_pix")  # long [B, 2] (row, col) pick the place map is conditioned on
 START_MASK = ("lavaman", "start_mask")  # bool [B, N], True = hidden (only the mask_start_ratio ablation)
+START_CLS = ("lavaman", "start_cls")  # float [B, 1, D] encoded cls token of the start image (cls_token presets)
+GOAL_CLS = ("lavaman", "goal_cls")  # float [B, 1, D] encoded cls token of the goal image (cls_token presets)
+FUSED_CLS = ("lavaman", "fused_cls")  # float [B, 1, D] start cls token after fusion (cls_token presets)
 AFFORD_PLACE_PIX = ("affordance", "place_pix")  # long [B, 2] (row, col) argmax of the place map
 GROUNDING_BOX = ("grounding", "box")  # float32 [B, 4] target box, normalised (x1, y1, x2, y2)
 GROUNDING_PRED = ("grounding", "pred")  # float32 [B, 4] predicted box, normalised (x1, y1, x2, y2)

@@ -1,8 +1,8 @@
 """LaVA-Man networks as TensorDictModules (see docs/model.md)."""
 
-from .decoder import DecoderBlock, GoalDecoder
-from .fusion import BiFusionBlock, Fusion
-from .heads.goal_image import GoalImageHead, patchify, unpatchify
+from .decoder import DecoderBlock, GoalDecoder, StartStreamBlock, StartStreamDecoder
+from .fusion import BiAttentionBlock, BiAttentionFusion, BiFusionBlock, Fusion
+from .heads.goal_image import CHANGE_THRESHOLD, GoalImageHead, changed_patches, patchify, unpatchify
 from .lavaman import (
     PRESETS,
     LavaMan,
@@ -16,6 +16,7 @@ from .lavaman import (
     save_lavaman,
 )
 from .masking import GoalMasker, hidden_count, sample_mask
+from .reference import ReferenceReport, load_reference_checkpoint, reference_manifest
 from .pixels import denormalize, normalize
 from .text import (
     CLIPTextEncoder,
@@ -32,5 +33,7 @@ __all__ = [
     "GoalMasker", "LavaMan", "LavaManConfig", "MiniLMTextEncoder", "PRESETS", "PatchEmbed", "SiameseViT",
     "TextEncoder", "TextEncoderNotFoundError", "ViTEncoder", "build_lavaman", "denormalize", "encoder_fusion",
     "hidden_count", "instructions_from", "load_config", "load_lavaman", "make_config", "make_lavaman",
-    "make_text_encoder", "normalize", "patchify", "sample_mask", "save_lavaman", "sincos_pos_embed", "unpatchify",
+    "CHANGE_THRESHOLD", "changed_patches", "make_text_encoder", "normalize", "patchify", "sample_mask", "save_lavaman", "sincos_pos_embed", "unpatchify",
+    "BiAttentionBlock", "BiAttentionFusion", "ReferenceReport", "StartStreamBlock", "StartStreamDecoder",
+    "load_reference_checkpoint", "reference_manifest",
 ]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +21,8 @@ from tensordict.nn import TensorDictSequential
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write, atomic_write_text
 
-from .decoder import GoalDecoder
-from .fusion import Fusion
+from .decoder import GoalDecoder, StartStreamDecoder
+from .fusion import BiAttentionFusion, Fusion
 from .heads.goal_image import GoalImageHead
 from .masking import GoalMasker
 from .pixels import PIXEL_NORMS
@@ -51,11 +52,31 @@ class LavaManConfig:
     mask_ratio: float = 0.95  # hidden fraction of goal patches (paper Fig. 6b: 0.95 is best)
     mask_start_ratio: float = 0.0  # > 0: mask the start image too (ablation "w/o asym. mask")
     fusion: bool = True  # False: no fusion blocks; text becomes decoder cross-attention memory
-    pixel_norm: str = "imagenet"  # "imagenet" or "centered", see modules.pixels
+    pixel_norm: str = "imagenet"  # "imagenet", "centered" or "clip", see modules.pixels
     norm_pix_loss: bool = False  # per-patch normalised regression targets
     # True: goal patch = normalised start patch + zero-initialised linear output (untrained model =
     # copy-start baseline); False (paper): the head predicts pixels directly
     goal_residual: bool = False
+    # > 0: hidden patches whose true start→goal change exceeds change_threshold weigh 1 + changed_weight
+    # in the loss (paper: plain MSE, 0); see modules/heads/goal_image.py
+    changed_weight: float = 0.0
+    change_threshold: float = 0.02
+    # block types (docs/model.md, "b16 and ref"): "cross" = two cross-attentions + MLPs, text projected
+    # to D; "biattn" = GLIP's bi-attention block (shared map, layer-scale, text at its own width; an
+    # image-stream MLP when fusion_mlp_ratio > 0)
+    fusion_block: str = "cross"
+    # "goal" = goal stream is the residual stream (CroCo style); "start" = the reference decoder (the
+    # goal queries the start stream, the start stream carries the residual and the prediction)
+    decoder_block: str = "goal"
+    cls_token: bool = False  # a cls token in front of the patches through encoder, fusion and decoder
+    pos_col_first: bool = False  # sin-cos channels: column half first (MAE's table) instead of row first
+    fusion_attn_drop: float = 0.0  # dropout on the bi-attention probabilities ("biattn" only)
+    fusion_text_mask: bool = True  # False: "biattn" attends every text row, padding included
+    text_pad_features: bool = False  # named text encoders: 77 tokens, the tower's features at padding
+    init: str = "mae"  # "reference": PyTorch-default init for the decoder blocks and the patch-embed bias
+    # "start" decoder: start tokens enter in a random order per sample, as in the reference code
+    # (its unrestored masking shuffle; see modules/decoder.py)
+    shuffle_start: bool = False
 
     @property
     def grid(self) -> tuple[int, int]:
@@ -74,22 +95,44 @@ class LavaManConfig:
             raise ValueError(f"mask_start_ratio must be in [0, 1), got {self.mask_start_ratio}")
         if self.pixel_norm not in PIXEL_NORMS:
             raise ValueError(f"pixel_norm must be one of {PIXEL_NORMS}, got {self.pixel_norm!r}")
+        for name, value, options in (("fusion_block", self.fusion_block, FUSION_BLOCKS),
+                                     ("decoder_block", self.decoder_block, DECODER_BLOCKS), ("init", self.init, INITS)):
+            if value not in options:
+                raise ValueError(f"{name} must be one of {options}, got {value!r}")
+        if self.cls_token and (self.fusion_block, self.decoder_block) != ("biattn", "start"):
+            raise ValueError("cls_token=True needs fusion_block='biattn' and decoder_block='start' (the reference blocks)")
+        if self.shuffle_start and self.decoder_block != "start":
+            raise ValueError("shuffle_start=True applies to decoder_block='start' only")
+        if self.fusion_block == "cross" and (self.fusion_attn_drop or not self.fusion_text_mask):
+            raise ValueError("fusion_attn_drop and fusion_text_mask=False apply to fusion_block='biattn' only")
+        if not 0.0 <= self.fusion_attn_drop < 1.0:
+            raise ValueError(f"fusion_attn_drop must be in [0, 1), got {self.fusion_attn_drop}")
         if self.goal_residual and self.norm_pix_loss:
             raise ValueError("goal_residual=True (goal = start + change, in pixel space) is incompatible with "
                              "norm_pix_loss=True (per-patch normalised targets); set one of them to False")
 
+
+FUSION_BLOCKS = ("cross", "biattn")
+DECODER_BLOCKS = ("goal", "start")
+INITS = ("mae", "reference")
+
+# the reference code's choices beyond sizes, shared by `ref` and `b16`
+REFERENCE_BLOCKS = dict(fusion_block="biattn", decoder_block="start", cls_token=True, pos_col_first=True,
+                        fusion_attn_drop=0.1, fusion_text_mask=False, text_pad_features=True, pixel_norm="clip",
+                        init="reference")
 
 PRESETS: dict[str, dict] = {
     # CPU default: trains in minutes
     "tiny": dict(width=192, depth=2, heads=3, fusion_depth=2, decoder_width=128, decoder_depth=2, decoder_heads=4),
     "small": dict(width=384, depth=4, heads=6, fusion_depth=4, decoder_width=256, decoder_depth=4, decoder_heads=8),
     # paper (appendix "Backbone architecture"): ViT-B/16 split into 6 attention + 6 bi-directional
-    # blocks, decoder 8 × 512; the paper's text tokens are CLIP ViT-B/32 (77 × 512)
-    "b16": dict(width=768, depth=6, heads=12, fusion_depth=6, decoder_width=512, decoder_depth=8, decoder_heads=16),
-    # the reference implementation's registered `mae_fuse` sizes (decoder 4 × 512, 8 heads; its fusion
-    # blocks are attention-only), for benchmarks
+    # blocks (encoder + fusion of ViT-Base size: each fusion block = bi-attention + image MLP), decoder
+    # 8 × 512; CLIP ViT-B/32 text tokens (77 × 512); the reference code where the paper is silent
+    "b16": dict(width=768, depth=6, heads=12, fusion_depth=6, decoder_width=512, decoder_depth=8, decoder_heads=16,
+                **REFERENCE_BLOCKS, fusion_mlp_ratio=4.0),
+    # the reference implementation's registered `mae_fuse`, block for block (docs/model.md)
     "ref": dict(width=768, depth=6, heads=12, fusion_depth=6, decoder_width=512, decoder_depth=4, decoder_heads=8,
-                fusion_mlp_ratio=0.0),
+                **REFERENCE_BLOCKS, fusion_mlp_ratio=0.0, shuffle_start=True),
 }
 
 
@@ -129,17 +172,46 @@ def build_lavaman(config: LavaManConfig, text: TextEncoder) -> LavaMan:
     grid = config.grid
     masker = GoalMasker(config.patch_size, config.mask_ratio, config.mask_start_ratio)
     encoder = SiameseViT(config.patch_size, config.width, config.depth, config.heads, config.mlp_ratio,
-                         grid, config.pixel_norm)
-    fusion = Fusion(config.width, config.text_dim, config.fusion_depth if config.fusion else 0, config.heads,
-                    config.fusion_mlp_ratio)
-    decoder = GoalDecoder(config.width, config.decoder_width, config.decoder_depth, config.decoder_heads,
-                          config.patch_size, config.mlp_ratio, grid,
-                          text_dim=None if config.fusion else config.text_dim)
+                         grid, config.pixel_norm, config.cls_token, config.pos_col_first)
+    fusion = _build_fusion(config)
+    decoder = _build_decoder(config)
     head = GoalImageHead(config.decoder_width, config.patch_size, config.pixel_norm, config.norm_pix_loss,
-                         residual=config.goal_residual)
+                         residual=config.goal_residual, changed_weight=config.changed_weight,
+                         change_threshold=config.change_threshold)
     _init_weights(torch.nn.ModuleList([encoder, fusion, decoder, head]))
+    if config.init == "reference":
+        _reference_init(encoder, decoder)
     head.reset_residual()  # after the generic init: the residual head starts at exactly zero
     return LavaMan(config, text, masker, encoder, fusion, decoder, head)
+
+
+def _build_fusion(config: LavaManConfig) -> Fusion | BiAttentionFusion:
+    depth = config.fusion_depth if config.fusion else 0
+    if config.fusion_block == "biattn":
+        return BiAttentionFusion(config.width, config.text_dim, depth, config.heads, config.fusion_mlp_ratio,
+                                 config.fusion_attn_drop, config.fusion_text_mask, config.cls_token)
+    return Fusion(config.width, config.text_dim, depth, config.heads, config.fusion_mlp_ratio)
+
+
+def _build_decoder(config: LavaManConfig) -> GoalDecoder | StartStreamDecoder:
+    args = (config.width, config.decoder_width, config.decoder_depth, config.decoder_heads, config.patch_size,
+            config.mlp_ratio, config.grid)
+    text_dim = None if config.fusion else config.text_dim
+    if config.decoder_block == "start":
+        return StartStreamDecoder(*args, text_dim=text_dim, with_cls=config.cls_token, col_first=config.pos_col_first,
+                                  shuffle_start=config.shuffle_start)
+    return GoalDecoder(*args, text_dim=text_dim, col_first=config.pos_col_first)
+
+
+def _reference_init(encoder: SiameseViT, decoder: GoalDecoder | StartStreamDecoder) -> None:
+    """The reference code's init where it differs from :func:`_init_weights`: it builds its decoder
+    blocks after its init pass (PyTorch defaults) and leaves the patch-embed bias at its default."""
+    conv = encoder.vit.patch_embed.proj
+    bound = 1.0 / math.sqrt(conv.weight[0].numel())
+    torch.nn.init.uniform_(conv.bias, -bound, bound)  # nn.Conv2d's default bias init
+    for m in decoder.blocks.modules():
+        if isinstance(m, (torch.nn.Linear, torch.nn.LayerNorm)):
+            m.reset_parameters()
 
 
 def _init_weights(mod: torch.nn.Module) -> None:
@@ -178,7 +250,7 @@ def make_lavaman(preset: str = "tiny", text_encoder: str | TextEncoder = "minilm
     """
     config = make_config(preset, image_size, **overrides)
     config.validate()
-    text = make_text_encoder(text_encoder)
+    text = make_text_encoder(text_encoder, pad_features=config.text_pad_features)
     config.text_encoder = text.spec or f"custom:{type(text).__name__}"
     return build_lavaman(config, text)
 
@@ -207,27 +279,53 @@ def save_lavaman(model: LavaMan, directory: str | os.PathLike) -> Path:
 
 
 def load_config(directory: str | os.PathLike) -> LavaManConfig:
+    """The :class:`LavaManConfig` in ``directory/config.json``; errors name the file when it is
+    missing, corrupt, or holds fields this version does not know."""
+    from lavaman_rl.atomic import read_json
+
     path = Path(directory) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"no LaVA-Man config at {str(path)!r} (expected a directory written by save_lavaman)")
-    raw = json.loads(path.read_text())
-    raw["image_size"] = tuple(raw["image_size"])
+    raw = read_json(path, "LaVA-Man config")
+    if not isinstance(raw, dict):
+        raise ValueError(f"LaVA-Man config {str(path)!r}: expected a JSON object, got {type(raw).__name__}")
+    names = {f.name for f in dataclasses.fields(LavaManConfig)}
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        raise ValueError(f"LaVA-Man config {str(path)!r}: unknown fields {unknown}; known: {sorted(names)}")
+    if "image_size" in raw:
+        raw["image_size"] = tuple(raw["image_size"])
     return LavaManConfig(**raw)
 
 
 def load_lavaman(directory: str | os.PathLike, text_encoder: str | TextEncoder | None = None,
                  map_location: str | torch.device = "cpu") -> LavaMan:
-    """Rebuilds a model written by :func:`save_lavaman`. ``text_encoder`` overrides the stored spec
-    (needed for custom encoders, or to point CLIP at another directory)."""
+    """Rebuilds a model written by :func:`save_lavaman`, or shipped weights by name
+    (``load_lavaman("tiny-tabletop")``, see :mod:`lavaman_rl.modules.zoo`). ``text_encoder``
+    overrides the stored spec (needed for custom encoders, or to point CLIP at another directory)."""
+    from .zoo import is_shipped_name, shipped_dir
+
+    if is_shipped_name(directory):
+        directory = shipped_dir(directory)
+    elif isinstance(directory, str) and not Path(directory).exists():
+        from .zoo import SHIPPED
+
+        raise FileNotFoundError(f"{directory!r} is neither a directory nor a shipped model name ({sorted(SHIPPED)})")
     config = load_config(directory)
     spec = text_encoder if text_encoder is not None else config.text_encoder
     if isinstance(spec, str) and spec.startswith("custom:"):
         raise ValueError(f"{directory} was saved with a custom text encoder ({spec}); pass text_encoder=<instance>")
-    text = make_text_encoder(spec)
+    text = make_text_encoder(spec, pad_features=config.text_pad_features)
     if text.dim != config.text_dim:
         raise ValueError(f"text encoder {getattr(text, 'spec', spec)!r} has dim {text.dim}, the checkpoint expects {config.text_dim}")
     model = build_lavaman(config, text)
-    state = load_file(str(Path(directory) / "model.safetensors"), device=str(map_location))
+    weights = Path(directory) / "model.safetensors"
+    if not weights.is_file():
+        raise FileNotFoundError(f"LaVA-Man weights {str(weights)!r} do not exist (config.json is there)")
+    try:
+        state = load_file(str(weights), device=str(map_location))
+    except Exception as e:  # safetensors raises its own SafetensorError for truncated / foreign files
+        raise ValueError(f"LaVA-Man weights {str(weights)!r} are corrupt: {e}") from e
     missing, unexpected = model.load_state_dict(state, strict=False)
     missing = [k for k in missing if not k.startswith(_TEXT_PREFIX)]
     if missing or unexpected:

@@ -1,9 +1,11 @@
 """Pixel normalisation shared by the encoder (inputs) and the goal-image head (targets, outputs).
 
-Two spaces (``LavaManConfig.pixel_norm``):
+Three spaces (``LavaManConfig.pixel_norm``):
 
 * ``"imagenet"`` (default): ``(x / 255 - mean) / std`` with the ImageNet mean/std used by ViT/MAE.
 * ``"centered"``: ``x / 255 - 0.5``, i.e. [0, 1] shifted to [-0.5, 0.5].
+* ``"clip"``: ``(x / 255 - mean) / std`` with CLIP's image mean/std (the reference code's
+  pre-training and fine-tuning normalisation; the ``ref`` and ``b16`` presets).
 """
 
 from __future__ import annotations
@@ -14,7 +16,9 @@ import torch
 
 _MEAN = (0.485, 0.456, 0.406)
 _STD = (0.229, 0.224, 0.225)
-PIXEL_NORMS = ("imagenet", "centered")
+_CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
+_CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
+PIXEL_NORMS = ("imagenet", "centered", "clip")
 
 
 def _stats(kind: str, ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -28,6 +32,8 @@ def _stats_on(kind: str, device: torch.device) -> tuple[torch.Tensor, torch.Tens
         mean, std = _MEAN, _STD
     elif kind == "centered":
         mean, std = (0.5, 0.5, 0.5), (1.0, 1.0, 1.0)
+    elif kind == "clip":
+        mean, std = _CLIP_MEAN, _CLIP_STD
     else:
         raise ValueError(f"pixel_norm must be one of {PIXEL_NORMS}, got {kind!r}")
     shape = (3, 1, 1)

@@ -1,6 +1,9 @@
 """ViT parts: patch embedding, 2D sin-cos position embedding, pre-norm transformer blocks and the
 Siamese encoder that encodes the start image and the visible goal patches with shared weights.
 
+With ``cls_token=True`` (the ``ref`` and ``b16`` presets) a learned cls token, with a zero position
+embedding, is encoded in front of the (visible) patches of each image, as in MAE.
+
 Attention runs through ``torch.nn.functional.scaled_dot_product_attention``.
 """
 
@@ -25,12 +28,15 @@ def _sincos_1d(dim: int, pos: torch.Tensor) -> torch.Tensor:
     return torch.cat([out.sin(), out.cos()], dim=1)
 
 
-def sincos_pos_embed(dim: int, grid: tuple[int, int], base_grid: tuple[int, int] | None = None) -> torch.Tensor:
+def sincos_pos_embed(dim: int, grid: tuple[int, int], base_grid: tuple[int, int] | None = None,
+                     col_first: bool = False) -> torch.Tensor:
     """2D sin-cos position embedding ``[gh*gw, dim]`` (row-major patches).
 
     With ``base_grid`` different from ``grid``, positions are the base grid's coordinates sampled at
     the new patch centres (the embedding is interpolated, so a model built for 224×224 sees the same
-    position range at 320×160). Half the channels encode the row, half the column.
+    position range at 320×160). Half the channels encode the row, half the column: the row first, or
+    the column first with ``col_first=True`` (the channel order of MAE's and the reference code's
+    table).
     """
     if dim % 4:
         raise ValueError(f"embedding width must be divisible by 4 for 2D sin-cos, got {dim}")
@@ -39,23 +45,24 @@ def sincos_pos_embed(dim: int, grid: tuple[int, int], base_grid: tuple[int, int]
     rows = (torch.arange(gh, dtype=torch.float64) + 0.5) * (bh / gh) - 0.5
     cols = (torch.arange(gw, dtype=torch.float64) + 0.5) * (bw / gw) - 0.5
     r, c = torch.meshgrid(rows, cols, indexing="ij")
-    emb = torch.cat([_sincos_1d(dim // 2, r.reshape(-1)), _sincos_1d(dim // 2, c.reshape(-1))], dim=1)
+    halves = [_sincos_1d(dim // 2, r.reshape(-1)), _sincos_1d(dim // 2, c.reshape(-1))]
+    emb = torch.cat(halves[::-1] if col_first else halves, dim=1)
     return emb.float()
 
 
 class PosEmbed(nn.Module):
     """Cached fixed sin-cos embedding for any grid (no parameters, nothing in the state dict)."""
 
-    def __init__(self, dim: int, base_grid: tuple[int, int]):
+    def __init__(self, dim: int, base_grid: tuple[int, int], col_first: bool = False):
         super().__init__()
-        self.dim, self.base_grid = dim, tuple(base_grid)
+        self.dim, self.base_grid, self.col_first = dim, tuple(base_grid), col_first
         self._cache: dict = {}
 
     def forward(self, grid: tuple[int, int], ref: torch.Tensor) -> torch.Tensor:
         """→ ``[1, gh*gw, dim]`` on ``ref``'s device."""
         key = (tuple(grid), ref.device)
         if key not in self._cache:
-            self._cache[key] = sincos_pos_embed(self.dim, grid, self.base_grid).to(ref.device)[None]
+            self._cache[key] = sincos_pos_embed(self.dim, grid, self.base_grid, self.col_first).to(ref.device)[None]
         return self._cache[key]
 
 
@@ -79,16 +86,17 @@ class PatchEmbed(nn.Module):
         return self.proj(x).flatten(2).transpose(1, 2)
 
 
-def attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, heads: int, key_valid: torch.Tensor | None) -> torch.Tensor:
+def attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, heads: int, key_valid: torch.Tensor | None,
+           dropout_p: float = 0.0) -> torch.Tensor:
     """Multi-head SDPA. ``q [B, Lq, D]``, ``k, v [B, Lk, D]``, ``key_valid`` bool ``[B, Lk]`` (True =
-    attend) or None → ``[B, Lq, D]``."""
+    attend) or None → ``[B, Lq, D]``. ``dropout_p``: dropout on the attention probabilities."""
     b, lq, d = q.shape
     lk = k.shape[1]
     q = q.view(b, lq, heads, d // heads).transpose(1, 2)
     k = k.view(b, lk, heads, d // heads).transpose(1, 2)
     v = v.view(b, lk, heads, d // heads).transpose(1, 2)
     mask = None if key_valid is None else key_valid[:, None, None, :]
-    out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+    out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout_p)
     return out.transpose(1, 2).reshape(b, lq, d)
 
 
@@ -168,16 +176,22 @@ class ViTEncoder(nn.Module):
     """Patch embedding + sin-cos position + ``depth`` blocks + final LayerNorm.
 
     ``forward(img, hidden=None)``: ``img`` normalised float ``[B, 3, H, W]``; ``hidden`` bool ``[B, N]``
-    (True = not encoded). Returns ``[B, N, D]``; hidden rows are zero.
+    (True = not encoded). Returns ``[B, N, D]``; hidden rows are zero. With ``cls_token``: ``[B, 1+N,
+    D]``, row 0 the encoded cls token (encoded alone when every patch is hidden).
     """
 
-    def __init__(self, patch: int, dim: int, depth: int, heads: int, mlp_ratio: float, base_grid: tuple[int, int]):
+    def __init__(self, patch: int, dim: int, depth: int, heads: int, mlp_ratio: float, base_grid: tuple[int, int],
+                 cls_token: bool = False, col_first: bool = False):
         super().__init__()
         self.patch = patch
         self.patch_embed = PatchEmbed(patch, dim)
-        self.pos = PosEmbed(dim, base_grid)
+        self.pos = PosEmbed(dim, base_grid, col_first)
         self.blocks = nn.ModuleList(Block(dim, heads, mlp_ratio) for _ in range(depth))
         self.norm = nn.LayerNorm(dim, eps=1e-6)
+        self.cls_token = None
+        if cls_token:
+            self.cls_token = nn.Parameter(torch.zeros(1, 1, dim))
+            nn.init.normal_(self.cls_token, std=0.02)
 
     def embed(self, img: torch.Tensor) -> torch.Tensor:
         grid = grid_of(img, self.patch)
@@ -190,6 +204,8 @@ class ViTEncoder(nn.Module):
         return self.norm(x)
 
     def forward(self, img: torch.Tensor, hidden: torch.Tensor | None = None) -> torch.Tensor:
+        if self.cls_token is not None:
+            return self._forward_cls(self.embed(img), hidden)
         x = self.embed(img)
         if hidden is None or not bool(hidden.any()):
             return self.encode_tokens(x)
@@ -198,6 +214,19 @@ class ViTEncoder(nn.Module):
         xv, valid = gather_visible(x, hidden)
         return scatter_visible(self.encode_tokens(xv, valid), hidden, valid)
 
+    def _forward_cls(self, x: torch.Tensor, hidden: torch.Tensor | None) -> torch.Tensor:
+        """``x [B, N, D]`` embedded patches → ``[B, 1+N, D]``: cls + visible patches encoded together."""
+        b, n, d = x.shape
+        cls = self.cls_token.to(x.dtype).expand(b, -1, -1)
+        if hidden is None or not bool(hidden.any()):
+            return self.encode_tokens(torch.cat([cls, x], 1))
+        if bool(hidden.all()):  # the cls token alone
+            return torch.cat([self.encode_tokens(cls), x.new_zeros(b, n, d)], 1)
+        xv, valid = gather_visible(x, hidden)
+        cls_valid = None if valid is None else torch.cat([valid.new_ones(b, 1), valid], 1)
+        out = self.encode_tokens(torch.cat([cls, xv], 1), cls_valid)
+        return torch.cat([out[:, :1], scatter_visible(out[:, 1:], hidden, valid)], 1)
+
 
 class SiameseViT(TensorDictModuleBase):
     """Encodes the start image (all patches, or the visible ones when ``START_MASK`` is present) and
@@ -205,17 +234,21 @@ class SiameseViT(TensorDictModuleBase):
 
     Reads ``OBS_IMAGE`` uint8 ``[B,3,H,W]``, optional ``GOAL_IMAGE`` and ``GOAL_MASK [B,N]``, optional
     ``START_MASK``. Writes ``START_TOKENS [B,N,D]`` and ``GOAL_TOKENS [B,N,D]`` (zero at hidden rows;
-    zero everywhere without a goal image).
+    zero everywhere without a goal image). With ``cls_token`` also ``START_CLS [B,1,D]`` and
+    ``GOAL_CLS [B,1,D]`` (without visible goal patches: the cls token encoded alone).
     """
 
     in_keys = [keys.OBS_IMAGE, keys.GOAL_IMAGE, keys.GOAL_MASK, keys.START_MASK]
     out_keys = [keys.START_TOKENS, keys.GOAL_TOKENS]
 
     def __init__(self, patch: int, dim: int, depth: int, heads: int, mlp_ratio: float = 4.0,
-                 base_grid: tuple[int, int] = (14, 14), pixel_norm: str = "imagenet"):
+                 base_grid: tuple[int, int] = (14, 14), pixel_norm: str = "imagenet", cls_token: bool = False,
+                 col_first: bool = False):
         super().__init__()
-        self.vit = ViTEncoder(patch, dim, depth, heads, mlp_ratio, base_grid)
+        self.vit = ViTEncoder(patch, dim, depth, heads, mlp_ratio, base_grid, cls_token, col_first)
         self.pixel_norm = pixel_norm
+        if cls_token:
+            self.out_keys = [*self.out_keys, keys.START_CLS, keys.GOAL_CLS]
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         start = td.get(keys.OBS_IMAGE)
@@ -224,8 +257,11 @@ class SiameseViT(TensorDictModuleBase):
         start_tokens = self.vit(normalize(start, self.pixel_norm), td.get(keys.START_MASK, None))
         goal_mask = td.get(keys.GOAL_MASK, None)
         goal = td.get(keys.GOAL_IMAGE, None)
+        has_cls = self.vit.cls_token is not None
         if goal is None or goal_mask is None or bool(goal_mask.all()):
             goal_tokens = start_tokens.new_zeros(start_tokens.shape)
+            if has_cls:  # no visible goal patch: the cls token is encoded alone
+                goal_tokens[:, :1] = self.vit.encode_tokens(self.vit.cls_token.expand(start.shape[0], -1, -1))
         else:
             check_image(goal, "goal image GOAL_IMAGE")
             if goal.shape != start.shape:
@@ -233,6 +269,10 @@ class SiameseViT(TensorDictModuleBase):
             if goal_mask.shape != (start.shape[0], grid[0] * grid[1]):
                 raise ValueError(f"GOAL_MASK must be bool [B, N] = {[start.shape[0], grid[0] * grid[1]]}, got {list(goal_mask.shape)}")
             goal_tokens = self.vit(normalize(goal, self.pixel_norm), goal_mask)
+        if has_cls:  # row 0 of both streams is the cls token
+            td.set(keys.START_CLS, start_tokens[:, :1])
+            td.set(keys.GOAL_CLS, goal_tokens[:, :1])
+            start_tokens, goal_tokens = start_tokens[:, 1:], goal_tokens[:, 1:]
         td.set(keys.START_TOKENS, start_tokens)
         td.set(keys.GOAL_TOKENS, goal_tokens)
         return td

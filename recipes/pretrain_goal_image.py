@@ -19,6 +19,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.pairs import PairDataset
 from lavaman_rl.train.pretrain import PretrainConfig, init_distributed, pretrain
 from lavaman_rl.train.sim_pairs import generate_sim_pairs
@@ -31,30 +32,36 @@ def pretrain_config(cfg: DictConfig) -> PretrainConfig:
         preset=m.preset, text_encoder=m.text_encoder, image_size=tuple(m.image_size),
         model_overrides=OmegaConf.to_container(m.overrides, resolve=True) or {},
         mask_ratio=a.mask_ratio, fusion=a.fusion, asymmetric_mask=a.asymmetric_mask,
-        start_mask_ratio=a.start_mask_ratio,
+        start_mask_ratio=a.start_mask_ratio, language=a.get("language", True),
         batch_size=t.batch_size, base_lr=t.base_lr, min_lr=t.min_lr, weight_decay=t.weight_decay,
         betas=tuple(t.betas), warmup_steps=t.warmup_steps, total_steps=t.total_steps, grad_clip=t.grad_clip,
         amp=t.amp, seed=t.seed, val_fraction=d.val_fraction,
         source_weights=OmegaConf.to_container(d.source_weights, resolve=True) if d.source_weights else None,
-        num_workers=d.num_workers, log_every=t.log_every, eval_every=t.eval_every, viz_every=t.viz_every,
+        num_workers=d.num_workers, resized_copy=d.get("resized_copy", False), log_every=t.log_every, eval_every=t.eval_every, viz_every=t.viz_every,
         ckpt_every=t.ckpt_every, keep_checkpoints=t.keep_checkpoints, stop_after=t.stop_after,
         eval_batches=t.eval_batches, threads=t.threads,
     )
 
 
-def simulator_pairs(cfg: DictConfig, out: Path) -> tuple[Path, Path]:
-    """Generate (or resume generating) the embedded train / held-out pair sets under ``out/data``."""
+def simulator_pairs(cfg: DictConfig, out: Path) -> dict[str, Path]:
+    """Generate (or resume generating) the embedded pair sets under ``out/data``: ``pairs_train``
+    (train split), ``pairs_heldout`` (val split of the same tasks) and, when
+    ``data.generate.heldout_inter`` names tasks, ``pairs_heldout_inter`` (OOPP held-out classes).
+    Returns ``{set name: pair root}``."""
     g = cfg.data.generate
-    train = OmegaConf.to_container(g.train, resolve=True)
-    held = OmegaConf.to_container(g.heldout, resolve=True)
+    sets = {"train": (g.train, g.seed, "train"), "heldout": (g.heldout, g.heldout_seed, "val")}
+    if g.get("heldout_inter"):
+        sets["heldout_inter"] = (g.heldout_inter, g.heldout_seed, "val")
     data = out / "data"
-    rep_t = generate_sim_pairs(data / "pairs_train", data / "demos_train", train, seed=g.seed, split="train")
-    rep_h = generate_sim_pairs(data / "pairs_heldout", data / "demos_heldout", held, seed=g.heldout_seed, split="val")
-    totals = {k: PairDataset(data / f"pairs_{k}").summary() for k in ("train", "heldout")}
-    (data / "generation.json").write_text(json.dumps({"this_call": {"train": rep_t, "heldout": rep_h},
-                                                      "pairs_per_source": totals}, indent=1))
+    reports, roots = {}, {}
+    for name, (tasks, seed, split) in sets.items():
+        roots[name] = data / f"pairs_{name}"
+        reports[name] = generate_sim_pairs(roots[name], data / f"demos_{name}", OmegaConf.to_container(tasks, resolve=True),
+                                           seed=seed, split=split, workers=int(g.get("workers", 1)))
+    totals = {k: PairDataset(r).summary() for k, r in roots.items()}
+    atomic_write_text(data / "generation.json", json.dumps({"this_call": reports, "pairs_per_source": totals}, indent=1))
     print(f"simulator pairs per source: {totals}")
-    return data / "pairs_train", data / "pairs_heldout"
+    return roots
 
 
 @hydra.main(config_path="config", config_name="pretrain_goal_image", version_base=None)
@@ -64,6 +71,7 @@ def main(cfg: DictConfig) -> dict:
     pairs, heldout = cfg.data.pairs, cfg.data.heldout
     if d.main:
         out.mkdir(parents=True, exist_ok=True)
+    extra_heldout = {}
     if pairs is None:
         if d.main:
             simulator_pairs(cfg, out)
@@ -72,10 +80,14 @@ def main(cfg: DictConfig) -> dict:
 
             dist.barrier()
         pairs, heldout = out / "data" / "pairs_train", out / "data" / "pairs_heldout"
+        if cfg.data.generate.get("heldout_inter"):
+            extra_heldout["heldout_inter"] = out / "data" / "pairs_heldout_inter"
+    if cfg.get("generate_only", False):
+        return {"pairs": str(pairs), "heldout": str(heldout)}
     pcfg = pretrain_config(cfg)
     if d.main:
         (out / "recipe.yaml").write_text(OmegaConf.to_yaml(cfg))
-    summary = pretrain(pcfg, pairs, out, heldout_root=heldout)
+    summary = pretrain(pcfg, pairs, out, heldout_root=heldout, extra_heldout=extra_heldout)
     if d.main:
         pt = summary.get("pretext")
         print(f"run dir: {out}")

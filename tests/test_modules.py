@@ -217,15 +217,13 @@ def _param_formula(c: LavaManConfig, dt: int) -> int:
     return enc + fus + dec + head
 
 
-@pytest.mark.parametrize("preset", ["tiny", "b16", "ref"])
+@pytest.mark.parametrize("preset", ["tiny", "small"])
 def test_param_count_matches_architecture(preset):
+    """The default ("cross" fusion, "goal" decoder) blocks; b16 and ref: tests/test_reference_model.py."""
     with torch.device("meta"):
         model = make_lavaman(preset, text_encoder=HashText(dim=512))
     n = sum(p.numel() for p in model.trainable_parameters())
     assert n == _param_formula(model.config, 512)
-    if preset == "b16":
-        assert model.config.width == 768 and model.config.decoder_depth == 8 and model.config.heads == 12
-        print(f"b16 trainable parameters (512-d text): {n:,}")
 
 
 def test_ablation_switches():

@@ -141,3 +141,21 @@ def test_instructions_of_one_step_episode():
 
     td = TensorDict({keys.INSTRUCTION: NonTensorStack(NonTensorData("put the red block in the bowl"))}, [1])
     assert instructions_of(td) == ["put the red block in the bowl"]
+
+
+def test_batched_gather_equals_per_item_collate(tmp_path):
+    """``PairDataset.__getitems__`` (one gather per shard) gives exactly ``collate_pairs`` of the items,
+    across shards of different native resolutions, and ``resized_copy`` stores the same images."""
+    from lavaman_rl.data.pairs import resized_copy
+
+    _write(tmp_path / "pairs")
+    ds = PairDataset(tmp_path / "pairs", image_size=(16, 16))
+    idx = [7, 0, 3, 5, 1]
+    a, b = collate_pairs([ds[i] for i in idx]), ds.__getitems__(idx)
+    assert torch.equal(a[keys.OBS_IMAGE], b[keys.OBS_IMAGE]) and torch.equal(a[keys.GOAL_IMAGE], b[keys.GOAL_IMAGE])
+    assert torch.equal(a["has_pick"], b["has_pick"]) and instructions_of(a) == instructions_of(b)
+    copy = PairDataset(resized_copy(tmp_path / "pairs", tmp_path / "small", (16, 16)))
+    assert len(copy) == len(ds) and [copy.instruction(i) for i in idx] == instructions_of(a)
+    assert torch.equal(copy.__getitems__(idx)[keys.OBS_IMAGE], a[keys.OBS_IMAGE])
+    with pytest.raises(ValueError, match="different resolutions"):
+        PairDataset(tmp_path / "pairs").__getitems__(idx)

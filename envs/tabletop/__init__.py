@@ -5,8 +5,8 @@
 
 from .camera import BOUNDS, IMAGE_SHAPE, PIXEL_SIZE, pix_to_xyz, xyz_to_pix
 from .env import OraclePolicy, TabletopEnv
-from .tasks import TASKS, Goal, Task, register
+from .tasks import TASKS, Goal, SceneBuildError, Task, register
 from .world import World
 
-__all__ = ["TabletopEnv", "OraclePolicy", "TASKS", "Task", "Goal", "register", "World", "BOUNDS",
+__all__ = ["TabletopEnv", "OraclePolicy", "TASKS", "Task", "Goal", "SceneBuildError", "register", "World", "BOUNDS",
            "PIXEL_SIZE", "IMAGE_SHAPE", "pix_to_xyz", "xyz_to_pix"]

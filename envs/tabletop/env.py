@@ -38,11 +38,11 @@ class TabletopEnv(EnvBase):
     """
 
     def __init__(self, task: str = "put-block-in-bowl", split: str = "train", mode: str = "seen",
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", strict_replace: bool = False):
         if task not in TASKS:
             raise ValueError(f"task: unknown task {task!r}; known tasks: {sorted(TASKS)}")
         self.task_name, self.split, self.mode = task, split, mode
-        self.task = TASKS[task](split=split, mode=mode)
+        self.task = TASKS[task](split=split, mode=mode, strict_replace=strict_replace)
         super().__init__(device=device, batch_size=[])
         self.world = World()
         self._next_seed = int(np.random.SeedSequence().entropy % (2**31))

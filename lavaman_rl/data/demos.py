@@ -23,6 +23,8 @@ from typing import Iterator
 
 from tensordict import TensorDict, TensorDictBase
 
+from lavaman_rl.atomic import read_json
+
 __all__ = ["DemoStore"]
 
 _PREFIX = "ep_"
@@ -104,9 +106,7 @@ class DemoStore:
     @staticmethod
     def _load(d: Path) -> tuple[TensorDictBase, dict]:
         td = TensorDict.load_memmap(str(d / "steps"))
-        with open(d / "meta.json") as f:
-            meta = json.load(f)
-        return td, meta
+        return td, read_json(d / "meta.json", "episode metadata")
 
     def __iter__(self) -> Iterator[tuple[TensorDictBase, dict]]:
         for d in self._episode_dirs():
@@ -116,8 +116,7 @@ class DemoStore:
         """The metadata dict of every episode, in order (reads only the JSON files)."""
         out = []
         for d in self._episode_dirs():
-            with open(d / "meta.json") as f:
-                out.append(json.load(f))
+            out.append(read_json(d / "meta.json", "episode metadata"))
         return out
 
     def seeds(self) -> set:

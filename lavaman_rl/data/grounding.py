@@ -82,8 +82,12 @@ class OCIDRefDataset(torch.utils.data.Dataset):
                 if not str(ex.get("sentence", "")).strip():
                     raise ValueError(f"{where}: empty sentence")
                 if str(img) not in sizes:
-                    with Image.open(img) as im:
-                        sizes[str(img)] = im.size
+                    try:
+                        with Image.open(img) as im:
+                            im.verify()
+                            sizes[str(img)] = im.size
+                    except (OSError, SyntaxError) as e:  # PIL: UnidentifiedImageError, truncated files
+                        raise ValueError(f"{where}: image {img} is unreadable ({e})") from e
                 w, h = sizes[str(img)]
                 box = parse_box(ex["bbox"], w, h, where)
                 self.examples.append((int(ex_id), str(img), ex["sentence"].strip(), box, clutter_of(ex["take_id"])))

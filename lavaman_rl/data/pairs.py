@@ -34,10 +34,11 @@ from typing import Iterator, Sequence
 
 import numpy as np
 import torch
-from tensordict import NonTensorStack, TensorDict
+from tensordict import NonTensorStack, TensorDict, TensorDictBase
 from torch.utils.data import Dataset, Sampler
 
 from lavaman_rl import keys
+from lavaman_rl.atomic import read_json
 from lavaman_rl.images import resize_uint8
 
 SOURCE = "source"
@@ -148,6 +149,42 @@ class PairWriter:
             self._buf.clear()
 
 
+def resized_copy(src: str | os.PathLike, dst: str | os.PathLike, image_size: Sequence[int],
+                 chunk: int = 256) -> Path:
+    """Write every shard of the pair root ``src`` into ``dst`` with images resized to ``image_size``
+    ``(H, W)`` (the same resize ``PairDataset(src, image_size)`` applies on the fly), keeping shard
+    order, instructions and poses; shards already in ``dst`` are skipped, so an interrupted copy
+    resumes. Training reads the copy without a resize per sample. Returns ``dst``."""
+    src, dst = Path(src), Path(dst)
+    h, w = (int(v) for v in image_size)
+    (dst / "shards").mkdir(parents=True, exist_ok=True)
+    for path in sorted(p for p in (src / "shards").iterdir() if p.is_dir() and not p.name.startswith(".tmp-")):
+        sh = _Shard(path)
+        source, _, rest = path.name.split("-", 2)
+        name = f"{source}-{h}x{w}-{rest}"
+        if (dst / "shards" / name).is_dir():
+            continue
+        td = sh.td
+        out = TensorDict({"start": resize_uint8(td["start"][:0], (h, w)), "goal": resize_uint8(td["goal"][:0], (h, w)),
+                          "pick": td["pick"][:0], "place": td["place"][:0]}, batch_size=[0])
+        parts = []
+        for i in range(0, sh.count, chunk):
+            parts.append(TensorDict({"start": resize_uint8(td["start"][i:i + chunk], (h, w)),
+                                     "goal": resize_uint8(td["goal"][i:i + chunk], (h, w)),
+                                     "pick": _plain(td["pick"][i:i + chunk]), "place": _plain(td["place"][i:i + chunk])},
+                                    batch_size=[min(chunk, sh.count - i)]))
+        out = torch.cat(parts) if parts else out
+        tmp = dst / "shards" / f".tmp-{name}"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        out.memmap(tmp)
+        with open(tmp / META_FILE, "w") as f:
+            json.dump({"source": sh.source, "height": h, "width": w, "count": sh.count,
+                       "instructions": sh.instructions}, f)
+        os.rename(tmp, dst / "shards" / name)
+    return dst
+
+
 def remove_partial_shards(root: str | os.PathLike) -> int:
     """Delete leftover ``.tmp-*`` shard directories from interrupted writers; returns how many."""
     n = 0
@@ -167,8 +204,7 @@ def _plain(t: torch.Tensor) -> torch.Tensor:
 class _Shard:
     def __init__(self, path: Path):
         self.path = path
-        with open(path / META_FILE) as f:
-            meta = json.load(f)
+        meta = read_json(path / META_FILE, "pair shard metadata")
         self.source = meta["source"]
         self.count = int(meta["count"])
         self.instructions = meta["instructions"]
@@ -266,6 +302,46 @@ class PairDataset(Dataset):
         out.set_non_tensor(SOURCE, sh.source)
         return out
 
+    def __getitems__(self, idx: Sequence[int]) -> TensorDict:
+        """A batch ``[len(idx)]`` in one gather per shard and one resize (what ``DataLoader`` calls
+        with a batch sampler); equal to ``collate_pairs([self[i] for i in idx])``."""
+        idx = [int(i) + len(self) if int(i) < 0 else int(i) for i in idx]
+        bad = [i for i in idx if not 0 <= i < len(self)]
+        if bad:
+            raise IndexError(f"pair indices {bad[:5]} out of range for {len(self)} pairs")
+        g = self.indices[np.asarray(idx, dtype=np.int64)]
+        k = np.searchsorted(self._offsets, g, side="right") - 1
+        local = g - self._offsets[k]
+        fields = {"start": [], "goal": [], "pick": [], "place": []}
+        order = []
+        for shard_id in np.unique(k):
+            rows = np.flatnonzero(k == shard_id)
+            td = self.shards[int(shard_id)].td
+            sel = torch.as_tensor(local[rows], dtype=torch.long)
+            for name in fields:
+                x = td[name][sel]
+                fields[name].append(resize_uint8(x, self.image_size) if name in ("start", "goal") else x)
+            order.append(rows)
+        if len({tuple(x.shape[-2:]) for x in fields["start"]}) > 1:
+            raise ValueError("pairs of different resolutions in one batch: give the dataset an image_size")
+        inv = torch.as_tensor(np.argsort(np.concatenate(order)), dtype=torch.long)
+        cat = {name: torch.cat(v)[inv] for name, v in fields.items()}
+        pick = cat["pick"]
+        out = TensorDict(
+            {
+                keys.OBS_IMAGE: cat["start"].contiguous(),
+                keys.GOAL_IMAGE: cat["goal"].contiguous(),
+                keys.ACTION_PICK: pick,
+                keys.ACTION_PLACE: cat["place"],
+                HAS_PICK: torch.isfinite(pick).all(-1),
+            },
+            batch_size=[len(idx)],
+        )
+        locs = [self._locate(i) for i in idx]
+        out.set(keys.INSTRUCTION, NonTensorStack(*[sh.instructions[j] for sh, j in locs], batch_size=[len(idx)]))
+        out.set(SOURCE, NonTensorStack(*[sh.source for sh, _ in locs], batch_size=[len(idx)]))
+        return out
+
     def subset(self, indices: Sequence[int]) -> "PairDataset":
         """A view on the given positions of this dataset (same shards, same image size)."""
         new = object.__new__(PairDataset)
@@ -289,8 +365,11 @@ class PairDataset(Dataset):
         return out
 
 
-def collate_pairs(items: list[TensorDict]) -> TensorDict:
-    """Stack samples into a batch TensorDict ``[B]``; instructions/sources become NonTensorStacks."""
+def collate_pairs(items: list[TensorDict] | TensorDict) -> TensorDict:
+    """Stack samples into a batch TensorDict ``[B]``; instructions/sources become NonTensorStacks.
+    A batch already gathered by ``PairDataset.__getitems__`` is returned as is."""
+    if isinstance(items, TensorDictBase) and items.batch_dims == 1:
+        return items
     tensors = torch.stack([it.exclude(keys.INSTRUCTION, SOURCE) for it in items])
     batch = tensors.to_tensordict() if hasattr(tensors, "to_tensordict") else tensors
     batch.set(keys.INSTRUCTION, NonTensorStack(*[it.get_non_tensor(keys.INSTRUCTION) for it in items], batch_size=[len(items)]))

@@ -57,6 +57,7 @@ class PretrainConfig:
     fusion: bool = True  # False: no fusion blocks, text only in the decoder
     asymmetric_mask: bool = True  # False: the start image is masked too (with start_mask_ratio)
     start_mask_ratio: float = 0.75  # used only when asymmetric_mask is False (< 1: the start needs visible patches)
+    language: bool = True  # False: every instruction is the empty string (the "no-language model" baseline)
     # optimisation
     batch_size: int = 8  # per process
     base_lr: float = 1.5e-4
@@ -72,6 +73,8 @@ class PretrainConfig:
     val_fraction: float = 0.1
     source_weights: dict | None = None  # {source: weight}; None = uniform over samples
     num_workers: int = 0
+    # train on a copy of the pairs resized once to image_size (out_dir/cache/), not per sample
+    resized_copy: bool = False
     # logging / checkpoints
     log_every: int = 10
     eval_every: int = 100  # held-out loss
@@ -216,31 +219,52 @@ def _all_mean(x: torch.Tensor, d: DistInfo) -> float:
 
 
 @torch.no_grad()
-def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, device, amp_dtype) -> float:
-    """Mean masked-patch MSE on the first ``n_batches`` held-out batches with seeded masks."""
-    from lavaman_rl.evaluate.pretext import iterate_batches
+def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, device, amp_dtype,
+                 language: bool = True) -> dict:
+    """On the first ``n_batches`` held-out batches with seeded masks: ``heldout_loss`` (the training
+    loss), ``heldout_mse`` (plain masked-patch MSE) and ``heldout_changed_mse`` with its copy-start
+    reference ``heldout_changed_copy_start`` (MSE over hidden patches that truly change).
+    ``language=False`` gives the model empty instructions (as a no-language run was trained)."""
+    from lavaman_rl.evaluate.pretext import iterate_batches, patch_errors
+    from lavaman_rl.modules import changed_patches
 
     was = model.training
     model.eval()
-    tot, n = 0.0, 0
+    head = model.head
+    sums = {"heldout_loss": 0.0, "heldout_mse": 0.0, "heldout_changed_mse": 0.0, "heldout_changed_copy_start": 0.0}
+    n = hidden_n = changed_n = 0
     for b, mask in iterate_batches(model, ds, batch, n_batches, seed, device):
+        start, goal = b[keys.OBS_IMAGE], b[keys.GOAL_IMAGE]
         with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
-            loss = model.loss(make_batch(b[keys.OBS_IMAGE], b[keys.GOAL_IMAGE], instructions_of(b), mask))
-        tot += float(loss) * mask.shape[0]
+            texts = instructions_of(b) if language else [""] * mask.shape[0]
+            td = model(make_batch(start, goal, texts, mask))
+        target = head.target(goal)
+        err = patch_errors(td.get(keys.GOAL_PATCH_PRED), target)
+        changed = changed_patches(start, goal, model.config.patch_size, head.change_threshold) & mask
+        sums["heldout_loss"] += float(head.loss(td)) * mask.shape[0]
+        sums["heldout_mse"] += float((err * mask).sum())
+        sums["heldout_changed_mse"] += float((err * changed).sum())
+        sums["heldout_changed_copy_start"] += float((patch_errors(head.target(start), target) * changed).sum())
         n += mask.shape[0]
+        hidden_n += int(mask.sum())
+        changed_n += int(changed.sum())
     model.train(was)
-    return tot / max(n, 1)
+    return {"heldout_loss": sums["heldout_loss"] / max(n, 1), "heldout_mse": sums["heldout_mse"] / max(hidden_n, 1),
+            "heldout_changed_mse": sums["heldout_changed_mse"] / max(changed_n, 1),
+            "heldout_changed_copy_start": sums["heldout_changed_copy_start"] / max(changed_n, 1)}
 
 
 # ---------------------------------------------------------------------------------------------
 # the loop
 # ---------------------------------------------------------------------------------------------
 def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | os.PathLike,
-             heldout_root: str | os.PathLike | None = None) -> dict:
+             heldout_root: str | os.PathLike | None = None,
+             extra_heldout: dict[str, str | os.PathLike] | None = None) -> dict:
     """Train (or resume) in ``out_dir``; returns a summary dict (also written to ``summary.json``).
 
     Held-out pairs: ``heldout_root`` when given (e.g. other scenes), else a ``cfg.val_fraction``
-    random split of ``pairs_root``."""
+    random split of ``pairs_root``. ``extra_heldout`` ({name: pair root}, e.g. OOPP held-out
+    classes) are evaluated at the end only, into ``pretext/<name>/`` and ``summary["pretext_<name>"]``."""
     out = Path(out_dir)
     d = init_distributed(cfg.device)
     if cfg.threads > 0:
@@ -255,6 +279,15 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     model.masker.generator = mask_gen
     amp_dtype = autocast_dtype(cfg.amp, d.device)
 
+    if cfg.resized_copy:
+        from lavaman_rl.data.pairs import resized_copy
+
+        cached = out / "cache" / f"{Path(pairs_root).name}-{cfg.image_size[0]}x{cfg.image_size[1]}"
+        if d.main:
+            resized_copy(pairs_root, cached, cfg.image_size)
+        if d.world > 1:
+            dist.barrier()
+        pairs_root = cached
     full = PairDataset(pairs_root, image_size=cfg.image_size)
     if len(full) < 2:
         raise ValueError(f"pair root {pairs_root}: need at least 2 pairs, found {len(full)}")
@@ -262,6 +295,9 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
         train_ds, val_ds = full, PairDataset(heldout_root, image_size=cfg.image_size)
     else:
         train_ds, val_ds = full.split(cfg.val_fraction, cfg.seed)
+    # the held-out pairs evaluated during training: evenly spaced over the set, so every source and task is in
+    n_eval = min(len(val_ds), cfg.eval_batches * cfg.batch_size)
+    val_eval = val_ds.subset(np.linspace(0, len(val_ds) - 1, n_eval).round().astype(np.int64)) if n_eval else val_ds
     if cfg.source_weights:
         sampler = MixtureSampler(train_ds, dict(cfg.source_weights), len(train_ds), d.rank, d.world, cfg.seed)
     else:
@@ -325,8 +361,9 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
         for b in loader:
             t0 = time.perf_counter()
             start, goal = b[keys.OBS_IMAGE].to(d.device), b[keys.GOAL_IMAGE].to(d.device)
+            texts = instructions_of(b) if cfg.language else [""] * start.shape[0]
             with torch.autocast(d.device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
-                loss = loss_mod(start, goal, instructions_of(b))
+                loss = loss_mod(start, goal, texts)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else float("inf"))
@@ -349,11 +386,14 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                     rr_log.scalar("lr", rec["lr"])
             if step % cfg.eval_every == 0 or step == stop:
                 if d.main and len(val_ds):
-                    vl = heldout_loss(model, val_ds, cfg.batch_size, cfg.eval_batches, cfg.seed, d.device, amp_dtype)
-                    metrics_f.write(json.dumps({"step": step, "heldout_loss": vl}) + "\n")
+                    vl = heldout_loss(model, val_eval, cfg.batch_size, cfg.eval_batches, cfg.seed, d.device, amp_dtype,
+                                      cfg.language)
+                    metrics_f.write(json.dumps({"step": step, **vl}) + "\n")
                     metrics_f.flush()
                     rr_log.step(step)
-                    rr_log.scalar("loss/heldout", vl)
+                    rr_log.scalar("loss/heldout", vl["heldout_loss"])
+                    rr_log.scalar("heldout/changed_mse/model", vl["heldout_changed_mse"])
+                    rr_log.scalar("heldout/changed_mse/copy_start", vl["heldout_changed_copy_start"])
             if d.main and (step % cfg.viz_every == 0 or step == stop or step == 1):
                 _log_images(rr_log, model, viz_batch, step, d.device, amp_dtype)
             if step % cfg.ckpt_every == 0 or step == stop:
@@ -378,6 +418,10 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                 model.eval()
                 summary["pretext"] = evaluate_pretext(model, val_ds, out / "pretext", batch_size=cfg.batch_size,
                                                       seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
+                for name, root in (extra_heldout or {}).items():
+                    summary[f"pretext_{name}"] = evaluate_pretext(
+                        model, PairDataset(root, image_size=cfg.image_size), out / "pretext" / name,
+                        batch_size=cfg.batch_size, seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
                 for k in ("model_mse", "copy_start_mse", "shuffled_instruction_mse"):
                     rr_log.text(f"pretext/{k}", f"{summary['pretext'][k]:.5f}")
         losses = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines() if l.strip()]
@@ -396,8 +440,9 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
 @torch.no_grad()
 def _log_images(rr_log, model, batch, step: int, device, amp_dtype) -> None:
     """Start image, masked goal input, predicted goal, true goal and instruction of a few pairs."""
-    from lavaman_rl.viz.rerun_log import masked_image
+    from lavaman_rl.evaluate.pretext import predicted_change
     from lavaman_rl.modules import sample_mask
+    from lavaman_rl.viz.rerun_log import masked_image
 
     was = model.training
     model.eval()
@@ -415,6 +460,8 @@ def _log_images(rr_log, model, batch, step: int, device, amp_dtype) -> None:
         rr_log.image(f"{p}/goal_masked", masked_image(goal[i], mask[i], model.config.patch_size))
         rr_log.image(f"{p}/goal_pred", pred[i])
         rr_log.image(f"{p}/goal_true", goal[i])
+        change = (predicted_change(start[i], pred[i]) * 2).clamp(0, 1).mul(255).to(torch.uint8)
+        rr_log.image(f"{p}/change_pred", change.expand(3, -1, -1).cpu())
         rr_log.text(f"{p}/instruction", text)
 
 

@@ -9,6 +9,13 @@ goal patches (MAE), optionally against per-patch normalised targets (``norm_pix_
 output, whose weights start at zero: the untrained head equals the "copy the start image" baseline
 and training learns only the change the instruction causes. The paper's head predicts pixels
 directly (the default).
+
+**Changed patches.** Between a start and a goal image of a tabletop step only the moved object's
+patches change (about 4 % of the patches at 16 px, 160×80). :func:`changed_patches` marks a patch as
+changed when the mean absolute pixel difference of the pair exceeds ``threshold`` (in [0, 1] units,
+default :data:`CHANGE_THRESHOLD`). ``changed_weight > 0`` gives those hidden patches ``1 +
+changed_weight`` times the weight of the others in the loss (the paper's loss is the plain MSE,
+``changed_weight = 0``).
 """
 
 from __future__ import annotations
@@ -29,6 +36,19 @@ def patchify(img: torch.Tensor, p: int) -> torch.Tensor:
     return x.permute(0, 2, 4, 3, 5, 1).reshape(b, (h // p) * (w // p), p * p * c)
 
 
+CHANGE_THRESHOLD = 0.02  # mean |goal - start| per patch, pixels in [0, 1] (docs/pretraining.md)
+
+
+def changed_patches(start: torch.Tensor, goal: torch.Tensor, patch: int,
+                    threshold: float = CHANGE_THRESHOLD) -> torch.Tensor:
+    """uint8 ``[B,3,H,W]`` ×2 → bool ``[B, N]``: patches whose mean absolute pixel change (in [0, 1]
+    units) exceeds ``threshold``."""
+    if start.shape != goal.shape:
+        raise ValueError(f"start {tuple(start.shape)} and goal {tuple(goal.shape)} must have the same shape")
+    diff = (goal.float() - start.float()).abs() / 255.0
+    return patchify(diff, patch).mean(-1) > threshold
+
+
 def unpatchify(x: torch.Tensor, p: int, grid: tuple[int, int], c: int = 3) -> torch.Tensor:
     """``[B, N, p*p*C]`` → ``[B, C, gh*p, gw*p]``; inverse of :func:`patchify`."""
     b = x.shape[0]
@@ -45,7 +65,7 @@ class GoalImageHead(TensorDictModuleBase):
     out_keys = [keys.GOAL_PATCH_PRED, keys.GOAL_PRED]
 
     def __init__(self, dim: int, patch: int, pixel_norm: str = "imagenet", norm_pix_loss: bool = False,
-                 residual: bool = False):
+                 residual: bool = False, changed_weight: float = 0.0, change_threshold: float = CHANGE_THRESHOLD):
         super().__init__()
         if residual and norm_pix_loss:
             raise ValueError("goal_residual=True predicts start + change in pixel space and cannot be combined "
@@ -54,6 +74,10 @@ class GoalImageHead(TensorDictModuleBase):
         self.pixel_norm = pixel_norm
         self.norm_pix_loss = norm_pix_loss
         self.residual = residual
+        if changed_weight < 0:
+            raise ValueError(f"changed_weight must be >= 0, got {changed_weight}")
+        self.changed_weight = float(changed_weight)
+        self.change_threshold = float(change_threshold)
         self.proj = nn.Linear(dim, patch * patch * 3)
         self.reset_residual()
 
@@ -83,8 +107,9 @@ class GoalImageHead(TensorDictModuleBase):
         return t
 
     def loss(self, td: TensorDictBase) -> torch.Tensor:
-        """Scalar MSE over the hidden goal patches (all patches when none is hidden). Needs
-        ``GOAL_IMAGE``, ``GOAL_MASK`` and ``GOAL_PATCH_PRED``."""
+        """Scalar MSE over the hidden goal patches (all patches when none is hidden), changed patches
+        weighted ``1 + changed_weight``. Needs ``GOAL_IMAGE``, ``GOAL_MASK``, ``GOAL_PATCH_PRED`` (and
+        ``OBS_IMAGE`` when ``changed_weight > 0``)."""
         goal = td.get(keys.GOAL_IMAGE, None)
         if goal is None:
             raise KeyError(f"the goal-image loss needs the goal image {keys.GOAL_IMAGE!r} in the input")
@@ -92,9 +117,10 @@ class GoalImageHead(TensorDictModuleBase):
         pred = td.get(keys.GOAL_PATCH_PRED).float()
         err = (pred - self.target(goal)).pow(2).mean(-1)
         hidden = td.get(keys.GOAL_MASK)
-        if not bool(hidden.any()):
-            return err.mean()
-        w = hidden.float()
+        w = hidden.float() if bool(hidden.any()) else torch.ones_like(err)
+        if self.changed_weight > 0:
+            changed = changed_patches(td.get(keys.OBS_IMAGE), goal, self.patch, self.change_threshold)
+            w = w * (1.0 + self.changed_weight * changed.float())
         return (err * w).sum() / w.sum()
 
     def to_uint8(self, goal_pred: torch.Tensor) -> torch.Tensor:

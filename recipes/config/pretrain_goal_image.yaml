@@ -9,6 +9,7 @@ defaults:
   - override hydra/job_logging: disabled
 
 out: runs/pretrain_goal_image
+generate_only: false  # true: write the simulator pair sets and stop
 
 data:
   pairs: null        # a pair root (PairWriter format); null = generate from the simulator into ${out}/data
@@ -16,11 +17,14 @@ data:
   val_fraction: 0.1  # used when `heldout` is null and `pairs` is given
   source_weights: null  # e.g. {oopp: 0.5, bridge: 0.25, droid: 0.25}; null = every pair equally likely
   num_workers: 0
+  resized_copy: false  # true: train on a copy of the pairs resized once to model.image_size (${out}/cache)
   generate:          # simulator pairs: one pair per completed sub-goal of an oracle demonstration
     seed: 0
     heldout_seed: 100000
+    workers: 1       # processes for the simulator rollouts (one task per process)
     train: {put-block-in-bowl: 600, stack-block-pyramid-seq: 200, packing-seen-objects-seq: 30}  # ~2,170 pairs, ~3 min
     heldout: {put-block-in-bowl: 10, stack-block-pyramid-seq: 5, packing-seen-objects-seq: 2}
+    heldout_inter: {}  # OOPP held-out classes (val split), e.g. {packing-objects-inter-seq: 200}
 
 model:
   text_encoder: minilm  # offline default; clip / clip:<dir> for the paper's CLIP text tokens
@@ -31,6 +35,7 @@ ablation:               # paper Fig. 6
   fusion: true          # false: no fusion blocks, text only as decoder memory
   asymmetric_mask: true # false: the start image is masked too
   start_mask_ratio: 0.75
+  language: true        # false: train with empty instructions (the no-language baseline)
 
 train:
   base_lr: 1.5e-4       # lr = base_lr * global_batch / 256

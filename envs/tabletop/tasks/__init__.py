@@ -5,7 +5,7 @@ Add a task by subclassing ``Task`` and calling ``register(cls)`` (or adding it b
 
 from __future__ import annotations
 
-from .base import Goal, Task
+from .base import Goal, SceneBuildError, Task
 from .assembling_kits_seq import AssemblingKitsSeq
 from .packing_boxes_pairs import PackingBoxesPairs
 from .put_block_in_bowl import PutBlockInBowl
@@ -28,5 +28,5 @@ for _cls in (PutBlockInBowl, StackBlockPyramidSeq, TowersOfHanoiSeq, PackingBoxe
              AssemblingKitsSeq, SeparatingPiles):
     register(_cls)
 
-__all__ = ["TASKS", "Task", "Goal", "register"]
+__all__ = ["TASKS", "Task", "Goal", "SceneBuildError", "register"]
 from . import packing_objects  # noqa: E402,F401  (OOPP packing tasks register themselves)

@@ -30,7 +30,7 @@ def shape_mesh(i: int, height: float) -> str:
 
 class AssemblingKitsSeq(Task):
     name = "assembling-kits-seq"
-    max_steps = 10
+    max_steps = 5  # CLIPort: one step per object (n_objects = 5)
     template = "put the {color} {obj} in the {loc}{obj} hole"
 
     def build(self, world, rng: np.random.Generator) -> None:

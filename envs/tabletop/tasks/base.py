@@ -7,9 +7,14 @@ metrics exist:
 - ``"pose"``: object ``i`` counts when it lies within ``pos_eps`` (xy) of a target ``j`` with
   ``matches[i, j]`` and, if ``rotations``, within ``rot_eps`` of its yaw modulo the object's
   symmetry; without ``replace`` each target holds one object.
-- ``"zone"``: object ``i`` counts the fraction of its footprint points inside the goal's zone.
+- ``"zone"``: the footprint points of all the goal's objects are pooled; the credit is the fraction
+  of them inside the goal's zone and below ``ZONE_TOP`` (0.3 m). Footprints are 2D, so a point's
+  height is its object's base height.
 
-A goal's progress is (counted objects) / (number of objects) times its ``weight``; weights sum to 1.
+As CLIPort (``ravens/tasks/task.py``): a pose goal's credit is (matched objects) / (objects), and
+``replace`` only guides the oracle, it does not limit the reward (two blocks in one bowl both count;
+``strict_replace=True`` makes each target hold one object). A goal's progress is its credit times its
+``weight`` (weights sum to 1); it completes when ``weight × (1 − credit) < 0.01``.
 ``reward = progress_now - progress_before`` (partial credit), the episode is done when every goal is
 complete or the total reward exceeds 0.99. Subclasses for new tasks (e.g. packing meshes into a
 zone) only build the scene and goals; the default oracle picks the next unmatched object of the
@@ -29,6 +34,12 @@ from ..colors import colors_for
 from ..world import World, quat_yaw
 
 SUCCESS_THRESHOLD = 0.99
+COMPLETE_TOLERANCE = 0.01  # a goal completes within this much weighted credit of its weight (CLIPort)
+ZONE_TOP = 0.3  # m: zone points above this height do not count (CLIPort's zone bounds)
+
+
+class SceneBuildError(RuntimeError):
+    """A seed's scene cannot be built (no free pose for an object); the seed has no episode."""
 
 
 @dataclass
@@ -79,12 +90,13 @@ class Task(ABC):
     time_step = 1.0 / 240.0  # physics time step (s)
     variants = ("seen", "unseen", "full")
 
-    def __init__(self, split: str = "train", mode: str = "seen"):
+    def __init__(self, split: str = "train", mode: str = "seen", strict_replace: bool = False):
         if split not in ("train", "val", "test"):
             raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
         if mode not in self.variants:
             raise ValueError(f"mode: task {self.name!r} expects one of {self.variants}, got {mode!r}")
         self.split, self.mode = split, mode
+        self.strict_replace = bool(strict_replace)
         self.goals: list[Goal] = []
         self.lang_goals: list[str] = []
 
@@ -126,7 +138,7 @@ class Task(ABC):
                 return x, y, float(rng.uniform(0, 2 * np.pi))
         if optional:
             return None
-        raise RuntimeError(f"task {self.name!r}: no free pose for an object of size {size} m")
+        raise SceneBuildError(f"task {self.name!r}: no free pose for an object of size {size} m")
 
     # -- language ----------------------------------------------------------------------------------
     @property
@@ -140,26 +152,33 @@ class Task(ABC):
         pos, quat = world.get_pose(body)
         return np.asarray(pos), quat_yaw(quat)
 
-    def matched(self, world: World, goal: Goal) -> list[float]:
-        """Per object credit in [0, 1] for ``goal``."""
+    def zone_points(self, world: World, goal: Goal, body: int) -> tuple[int, int]:
+        """(footprint points of ``body`` inside ``goal.zone`` and below ``ZONE_TOP``, all its points)."""
+        pos, yaw = self.object_pose(world, body)
+        zx, zy, zyaw, sx, sy = goal.zone
+        c, s = math.cos(yaw), math.sin(yaw)
+        pts = world.objects[body].footprint @ np.array([[c, s], [-s, c]]) + pos[:2]
+        d = pts - [zx, zy]
+        cz, sz = math.cos(zyaw), math.sin(zyaw)
+        lx, ly = d[:, 0] * cz + d[:, 1] * sz, -d[:, 0] * sz + d[:, 1] * cz
+        inside = (np.abs(lx) <= sx / 2) & (np.abs(ly) <= sy / 2) & (pos[2] < ZONE_TOP)
+        return int(inside.sum()), len(pts)
+
+    def matched(self, world: World, goal: Goal, respect_replace: bool = True) -> list[float]:
+        """Per object credit in [0, 1] for ``goal`` (zone: its fraction of points inside). With
+        ``respect_replace`` and ``goal.replace=False`` each target holds one object (the oracle's view)."""
         credit = []
         taken: set = set()
         for i, body in enumerate(goal.objects):
+            if goal.metric == "zone":
+                n_in, n = self.zone_points(world, goal, body)
+                credit.append(n_in / n if n else 1.0)
+                continue
             pos, yaw = self.object_pose(world, body)
             info = world.objects[body]
-            if goal.metric == "zone":
-                zx, zy, zyaw, sx, sy = goal.zone
-                c, s = math.cos(yaw), math.sin(yaw)
-                pts = info.footprint @ np.array([[c, s], [-s, c]]) + pos[:2]
-                d = pts - [zx, zy]
-                cz, sz = math.cos(zyaw), math.sin(zyaw)
-                lx, ly = d[:, 0] * cz + d[:, 1] * sz, -d[:, 0] * sz + d[:, 1] * cz
-                inside = (np.abs(lx) <= sx / 2) & (np.abs(ly) <= sy / 2)
-                credit.append(float(inside.mean()))
-                continue
             ok = 0.0
             for j in np.flatnonzero(goal.matches[i]):
-                if not goal.replace and j in taken:
+                if respect_replace and not goal.replace and j in taken:
                     continue
                 tx, ty, tyaw = goal.targets[j][:3]
                 if math.hypot(pos[0] - tx, pos[1] - ty) > self.pos_eps:
@@ -172,13 +191,27 @@ class Task(ABC):
             credit.append(ok)
         return credit
 
+    def goal_credit(self, world: World, goal: Goal) -> float:
+        """CLIPort's credit of ``goal`` in [0, 1]: zone goals pool the points of all their objects;
+        pose goals count matched objects, ignoring ``replace`` unless ``strict_replace``."""
+        if goal.metric == "zone":
+            counts = [self.zone_points(world, goal, b) for b in goal.objects]
+            total = sum(n for _, n in counts)
+            return sum(k for k, _ in counts) / total if total else 1.0
+        credit = self.matched(world, goal, respect_replace=self.strict_replace)
+        return float(np.mean(credit)) if credit else 1.0
+
+    @staticmethod
+    def completes(credit: float, weight: float) -> bool:
+        """CLIPort's completion test: the weighted credit is within ``COMPLETE_TOLERANCE`` of the weight."""
+        return weight * (1.0 - credit) < COMPLETE_TOLERANCE
+
     def progress(self, world: World) -> float:
         """Total progress in [0, 1]: completed goal weights + partial credit of the current one."""
         while self._goal_idx < len(self.goals):
             goal = self.goals[self._goal_idx]
-            credit = self.matched(world, goal)
-            frac = float(np.mean(credit)) if credit else 1.0
-            if frac >= 1.0 - 1e-9:
+            frac = self.goal_credit(world, goal)
+            if self.completes(frac, goal.weight):
                 self._done_weight += goal.weight
                 self._goal_idx += 1
                 continue

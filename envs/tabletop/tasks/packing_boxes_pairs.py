@@ -73,7 +73,7 @@ class PackingBoxesPairs(Task):
         self.goals.append(Goal(boxes, targets, matches=np.eye(len(boxes), dtype=bool), metric="zone",
                                replace=False, zone=(zx, zy, zyaw, size[0], size[1])))
         self.lang_goals.append(self.template.format(colors=f"{pair[0]} and {pair[1]}"))
-        self.max_steps = len(boxes) + 2
+        self.max_steps = 20  # CLIPort's packing-boxes-pairs
         others = [x for x in colors if x not in pair]
         for _ in range(int(rng.integers(1, 4))):
             half = np.r_[rng.uniform(0.02, 0.05, size=2), rng.uniform(0.015, 0.03)]

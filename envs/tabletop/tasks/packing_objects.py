@@ -26,7 +26,7 @@ from ...oopp import language
 from ...oopp.library import load_library
 from ...oopp.scene import add_container, free_xy, kdtree_partition, pick_point, rot2, spawn
 from ..camera import BOUNDS
-from .base import Goal, Task
+from .base import Goal, SceneBuildError, Task
 
 _LIBRARY = {}
 
@@ -105,7 +105,7 @@ class PackingObjects(Task):
         radius = 0.5 * float(np.hypot(*inner)) + 0.01
         xy = free_xy(rng, radius, taken, BOUNDS[:2], world.reachable)
         if xy is None:
-            raise RuntimeError(f"task {self.name!r}: no free pose for the box")
+            raise SceneBuildError(f"task {self.name!r}: no free pose for the box")
         taken.append((xy, radius))
         add_container(world, xy, yaw, inner)
         return xy, yaw, inner
@@ -135,7 +135,7 @@ class PackingObjects(Task):
             cell = cells[ci]
             body = self._spawn_free(world, rng, inst, scale, taken)
             if body is None:
-                raise RuntimeError(f"task {self.name!r}: no free pose for {inst.instance_id}")
+                raise SceneBuildError(f"task {self.name!r}: no free pose for {inst.instance_id}")
             cxy = np.asarray(centre) + rot2(yaw) @ cell.centre
             cell_axis = yaw + (0.0 if cell.size[0] >= cell.size[1] else math.pi / 2)
             obj_axis = 0.0 if inst.size[0] >= inst.size[1] else math.pi / 2
@@ -153,7 +153,7 @@ class PackingObjects(Task):
             self.goals.append(Goal(bodies, poses, matches=np.eye(len(bodies), dtype=bool), metric="zone",
                                    zone=zone, rotations=False, replace=False))
             self.lang_goals.append(language.instruction("group", copies[0][0], rng, self.names_only))
-        self.max_steps = len(bodies) + 2
+        self.max_steps = len(bodies) + 1  # CLIPort: one mistake allowed
 
     # -- oracle --------------------------------------------------------------------------------------
     def oracle(self, world):
