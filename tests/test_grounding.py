@@ -110,11 +110,12 @@ def test_simulated_scene_boxes_and_unique_expressions():
         assert not any(set(named) & set(language.referring_forms(o.inst)) for o in others), phrase
 
 
-def test_short_training_learns_to_ground(tmp_path):
+@pytest.mark.parametrize("fusion_block", ["cross", "biattn"])  # biattn: text kept at its own width (ref, b16)
+def test_short_training_learns_to_ground(tmp_path, fusion_block):
     torch.manual_seed(0)
     _squares_dataset(tmp_path, "train", 40, seed=1)
     _squares_dataset(tmp_path, "val", 8, seed=2)
-    model = make_lavaman("tiny", image_size=(48, 64), patch_size=8)
+    model = make_lavaman("tiny", image_size=(48, 64), patch_size=8, fusion_block=fusion_block)
     train = OCIDRefDataset(tmp_path, "train", image_size=(48, 64))
     val = OCIDRefDataset(tmp_path, "val", image_size=(48, 64))
     cfg = GroundingConfig(steps=250, batch=32, lr=2e-3, log_every=10)

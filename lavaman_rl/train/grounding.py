@@ -69,7 +69,8 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
     Returns ``(backbone, head)``; writes ``metrics.jsonl`` and ``box_head.safetensors`` to ``out_dir``."""
     torch.manual_seed(cfg.seed)
     backbone = encoder_fusion(model)
-    head = make_box_head(model.config.width, hidden=cfg.hidden)
+    c = model.config  # FUSED_TEXT: projected to the width by the "cross" fusion, at the text width by "biattn"
+    head = make_box_head(c.width, hidden=cfg.hidden, text_width=c.width if c.fusion_block == "cross" else c.text_dim)
     params = list(head.parameters())
     if cfg.freeze_backbone:
         backbone.eval()

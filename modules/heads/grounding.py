@@ -21,21 +21,26 @@ __all__ = ["BoxHead", "make_box_head", "box_iou", "giou_loss"]
 
 
 class BoxHead(nn.Module):
-    """``forward(fused [B,N,D], fused_text [B,L,D], text_mask [B,L]) -> box [B, 4]`` (normalised xyxy)."""
+    """``forward(fused [B,N,D], fused_text [B,L,Dt], text_mask [B,L]) -> box [B, 4]`` (normalised
+    xyxy). ``text_width`` Dt defaults to ``width`` D (fusion that projects the text to D); the
+    bi-attention fusion of ``ref``/``b16`` keeps the text at its own width."""
 
-    def __init__(self, width: int, hidden: int = 256, heads: int = 4):
+    def __init__(self, width: int, hidden: int = 256, heads: int = 4, text_width: int | None = None):
         super().__init__()
         if width % heads:
             raise ValueError(f"width {width} is not divisible by heads {heads}")
         self.heads = heads
-        self.q = nn.Linear(width, width)
+        self.width, self.text_width = width, text_width or width
+        self.q = nn.Linear(self.text_width, width)
         self.kv = nn.Linear(width, 2 * width)
-        self.mlp = nn.Sequential(nn.LayerNorm(2 * width), nn.Linear(2 * width, hidden), nn.GELU(),
-                                 nn.Linear(hidden, 4))
+        self.mlp = nn.Sequential(nn.LayerNorm(width + self.text_width), nn.Linear(width + self.text_width, hidden),
+                                 nn.GELU(), nn.Linear(hidden, 4))
 
     def forward(self, fused: torch.Tensor, fused_text: torch.Tensor, text_mask: torch.Tensor) -> torch.Tensor:
-        if fused.ndim != 3 or fused_text.ndim != 3 or fused.shape[-1] != fused_text.shape[-1]:
-            raise ValueError(f"fused [B,N,D] and fused_text [B,L,D] expected, got {list(fused.shape)}, {list(fused_text.shape)}")
+        if (fused.ndim != 3 or fused_text.ndim != 3 or fused.shape[-1] != self.width
+                or fused_text.shape[-1] != self.text_width):
+            raise ValueError(f"fused [B,N,{self.width}] and fused_text [B,L,{self.text_width}] expected, "
+                             f"got {list(fused.shape)}, {list(fused_text.shape)}")
         m = text_mask.to(fused_text.dtype)[..., None]
         text = (fused_text * m).sum(1) / m.sum(1).clamp_min(1.0)  # [B, D]
         k, v = self.kv(fused).chunk(2, dim=-1)
@@ -44,9 +49,9 @@ class BoxHead(nn.Module):
         return torch.stack([cx - w / 2, cy - hh / 2, cx + w / 2, cy + hh / 2], -1).clamp(0.0, 1.0)
 
 
-def make_box_head(width: int, hidden: int = 256, heads: int = 4) -> TensorDictModule:
+def make_box_head(width: int, hidden: int = 256, heads: int = 4, text_width: int | None = None) -> TensorDictModule:
     """:class:`BoxHead` reading ``FUSED``, ``FUSED_TEXT``, ``TEXT_MASK`` and writing ``GROUNDING_PRED``."""
-    return TensorDictModule(BoxHead(width, hidden, heads), in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_MASK],
+    return TensorDictModule(BoxHead(width, hidden, heads, text_width), in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_MASK],
                             out_keys=[keys.GROUNDING_PRED])
 
 
