@@ -43,8 +43,8 @@ def matmul_peak(dtype: torch.dtype, n: int = 2048, reps: int = 6) -> float:
 def _inputs(batch: int, size: tuple[int, int], gen: torch.Generator):
     start = torch.randint(0, 256, (batch, 3, *size), dtype=torch.uint8, generator=gen)
     goal = torch.randint(0, 256, (batch, 3, *size), dtype=torch.uint8, generator=gen)
-    texts = [f"put the {c} block in the {b} bowl" for c, b in zip(["red", "green", "blue", "yellow"] * 4,
-                                                                   ["brown", "gray", "purple", "white"] * 4)][:batch]
+    colours, bowls = ["red", "green", "blue", "yellow"], ["brown", "gray", "purple", "white"]
+    texts = [f"put the {colours[i % 4]} block in the {bowls[(i // 4) % 4]} bowl" for i in range(batch)]
     return start, goal, texts
 
 

@@ -24,8 +24,9 @@ Metrics, per prediction:
 bootstrap interval over pairs (``*_ci95``); ``by_source`` repeats the changed-patch numbers per pair
 source when the set has several.
 
-Writes ``results.json``, ``grid.png`` (start | masked goal | prediction | truth | predicted change,
-true changed patches outlined) and ``pretext.rrd`` (the same rows in Rerun).
+Writes ``results.json``, ``grid.png`` (start | masked goal | prediction, with the visible goal patches
+shown as given | truth | predicted change, true changed patches outlined; ``grid_rows`` pairs spread
+evenly over the set) and ``pretext.rrd`` (the same rows in Rerun).
 
 CLI::
 
@@ -139,6 +140,7 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
     for name in PREDICTIONS:
         per_pair[f"{name}_sum"], per_pair[f"changed_{name}_sum"], per_pair[f"loc_{name}"] = [], [], []
     offset, grid = 0, []
+    grid_at = set(np.linspace(0, n_eval - 1, min(grid_rows, n_eval)).round().astype(int).tolist())  # spread over the set
     ac = dict(device_type=device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None)
     for b, mask in iterate_batches(model, ds, batch_size, n_batches, seed, device):
         bs = mask.shape[0]
@@ -161,9 +163,10 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
             prec, k = precision_at_k((pred - start_p).abs().mean(-1), changed, mask)
             per_pair[f"loc_{name}"].append(prec)
         per_pair["loc_k"].append(k)
-        if len(grid) < grid_rows:
-            for i in range(min(bs, grid_rows - len(grid))):
-                grid.append((start[i].cpu(), goal[i].cpu(), mask[i].cpu(), model_img[i].cpu(), changed[i].cpu(),
+        for i in range(bs):
+            if offset + i in grid_at:  # visible goal patches are shown as given (MAE convention)
+                shown = torch.where(_pixel_mask(mask[i], p, start.shape[-2:]), model_img[i], goal[i])
+                grid.append((start[i].cpu(), goal[i].cpu(), mask[i].cpu(), shown.cpu(), changed[i].cpu(),
                              all_texts[offset + i]))
         offset += bs
     a = {k: torch.cat(v).double().cpu().numpy() for k, v in per_pair.items()}
@@ -199,6 +202,12 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
         _grid_png(grid, p, out / "grid.png")
         _grid_rerun(grid, p, out / "pretext.rrd", res)
     return res
+
+
+def _pixel_mask(hidden: torch.Tensor, patch: int, size) -> torch.Tensor:
+    """bool ``[N]`` patch mask → ``[1, H, W]`` pixel mask (row-major patches)."""
+    h, w = size
+    return hidden.view(h // patch, w // patch).repeat_interleave(patch, 0).repeat_interleave(patch, 1)[None]
 
 
 def predicted_change(start: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
