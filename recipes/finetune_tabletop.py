@@ -3,6 +3,10 @@
     python recipes/finetune_tabletop.py out=runs/ft tasks='[put-block-in-bowl]' n_demos=100 train.steps=1000
     python recipes/finetune_tabletop.py init=runs/pretrain/model method=lavaman
     python recipes/finetune_tabletop.py init=null method=scratch          # paper's "No pre-training" row
+    python recipes/finetune_tabletop.py train.place_head=transport method=transport   # CLIPort's place head
+
+The scratch backbone's shape is ``model`` (``config/backbone/tiny_cpu.yaml``, the CPU pretraining
+preset's shape, so scratch and pretrained runs build the same network).
 
 Writes ``out/checkpoints/step_*`` (safetensors), ``out/metrics.jsonl``, ``out/val.json``,
 ``out/results.json`` ({task: {score, success_rate, n_episodes}}, average), ``out/table.md`` and
@@ -40,8 +44,9 @@ def run(cfg: DictConfig) -> dict:
     stores = demo_stores(tasks, root, int(cfg.n_demos), cfg.mode)
     res = finetune_and_evaluate(
         cfg.method, tasks, stores, out, FinetuneConfig(**OmegaConf.to_container(cfg.train)),
-        init=cfg.init, preset=cfg.preset, text_encoder=cfg.text_encoder, image_size=tuple(cfg.image_size),
-        model_overrides=OmegaConf.to_container(cfg.model_overrides) if cfg.model_overrides else None,
+        init=cfg.init, preset=cfg.model.preset, text_encoder=cfg.model.text_encoder,
+        image_size=tuple(cfg.model.image_size),
+        model_overrides=OmegaConf.to_container(cfg.model.overrides) if cfg.model.overrides else None,
         n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test), select_on_val=bool(cfg.eval.select_on_val),
         mode=cfg.mode, rrd_path=out / "eval.rrd" if cfg.eval.rerun else None,
     )

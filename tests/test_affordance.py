@@ -142,6 +142,26 @@ def test_results_schema_tables_and_png(tmp_path):
     assert (tmp_path / "r.png").stat().st_size > 1000
 
 
+def test_bootstrap_interval_covers_the_mean_and_separates_good_from_bad():
+    from lavaman_rl.evaluate.tables import bootstrap_interval
+
+    assert bootstrap_interval([100.0] * 20) == (100.0, 100.0)
+    g = np.random.default_rng(0)
+    good, bad = (100.0 * g.binomial(1, 0.8, 50)).tolist(), (100.0 * g.binomial(1, 0.3, 50)).tolist()
+    lo_g, hi_g = bootstrap_interval(good)
+    lo_b, hi_b = bootstrap_interval(bad)
+    assert lo_g <= np.mean(good) <= hi_g and lo_b <= np.mean(bad) <= hi_b
+    assert hi_b < lo_g  # 50 episodes tell an 80 % policy from a 30 % one
+    # the width shrinks like 1/sqrt(n): about 2 · 1.96 · sd / sqrt(n)
+    many = (100.0 * g.binomial(1, 0.5, 400)).tolist()
+    lo, hi = bootstrap_interval(many)
+    assert hi - lo == pytest.approx(2 * 1.96 * np.std(many) / np.sqrt(400), rel=0.15)
+    few = bootstrap_interval(many[:25])
+    assert few[1] - few[0] > 3 * (hi - lo)
+    with pytest.raises(ValueError, match="non-empty"):
+        bootstrap_interval([])
+
+
 def test_finetune_then_evaluate_one_episode(tmp_path):
     from lavaman_rl.data.collect import collect_oracle_demos
     from lavaman_rl.evaluate.tabletop import finetune_and_evaluate
@@ -153,7 +173,7 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
     data = AffordanceDemos([store])
     assert len(data) >= 2 and data.rot.min() >= 0 and data.rot.max() < 36
     # a "pretraining checkpoint" in the save_lavaman format, as the pretraining recipe writes it
-    # (the CPU pretraining default: patch 8 on 160x80 maps; the backbone then sees the half-size image)
+    # (patch 8 on 160x80 maps, as the main job pretrains; the backbone then sees the half-size image)
     save_lavaman(make_lavaman("tiny", image_size=(160, 80), patch_size=8), tmp_path / "pretrained")
     cfg = FinetuneConfig(steps=2, batch_size=2, save_every=1, log_every=1, warmup=1)
     res = finetune_and_evaluate("lavaman", ["put-block-in-bowl"], [store], tmp_path / "run", cfg,
@@ -161,6 +181,8 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
                                 progress=False)
     validate_results(res)
     assert res["put-block-in-bowl"]["n_episodes"] == 1 and res["checkpoint"].startswith("step_")
+    lo, hi = res["put-block-in-bowl"]["score_interval"]  # one episode: the interval is its score
+    assert lo == hi == res["put-block-in-bowl"]["score"]
     assert [c.name for c in list_checkpoints(tmp_path / "run")] == ["step_000001", "step_000002"]
     m = read_metrics(tmp_path / "run")
     assert [r["step"] for r in m] == [1, 2] and all(math.isfinite(r["loss"]) for r in m)

@@ -2,9 +2,9 @@
 
 Pixel ↔ pose conversion uses the tabletop camera (``envs/tabletop/camera.py``): pixel ``(row u, col
 v)`` ↔ world ``x = x0 + (v + ½)·ps``, ``y = y0 + (u + ½)·ps``, ``z`` from the height map. The pick
-is a suction point (yaw 0); the place yaw is the rotation bin ``k · 10°`` of the expanded place map,
-i.e. the rotation applied to the object between pick and place (CLIPort's convention: the label is
-``place_yaw - pick_yaw``).
+is a suction point (yaw 0); the place yaw is the rotation bin ``k · 10°`` of the place map (expanded
+or transport), i.e. the rotation applied to the object between pick and place (CLIPort's convention:
+the label is ``place_yaw - pick_yaw``).
 """
 
 from __future__ import annotations

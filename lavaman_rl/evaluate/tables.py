@@ -16,6 +16,7 @@ __all__ = [
     "RAVENS_TASKS",
     "OOPP_TASKS",
     "summarise",
+    "bootstrap_interval",
     "task_names",
     "validate_results",
     "markdown_tables",
@@ -73,6 +74,23 @@ def summarise(task_rewards: dict[str, list[float]], task_success: dict[str, list
         "n_tasks": len(tasks),
     }
     return out
+
+
+def bootstrap_interval(values, level: float = 0.95, resamples: int = 10000, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (one number per episode, e.g. its total
+    reward × 100): the episodes are resampled with replacement ``resamples`` times and the
+    ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles of the resampled means returned."""
+    import numpy as np
+
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or len(x) == 0:
+        raise ValueError(f"values: expected a non-empty list of numbers, got shape {x.shape}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level: expected a value in (0, 1), got {level}")
+    idx = np.random.default_rng(seed).integers(0, len(x), size=(resamples, len(x)))
+    means = x[idx].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
 
 
 def validate_results(res: dict) -> None:

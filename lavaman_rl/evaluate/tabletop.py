@@ -20,7 +20,7 @@ from tqdm import tqdm
 from lavaman_rl import keys
 from lavaman_rl.data.collect import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.evaluate.agent import AffordancePolicy, pixels_to_xyz
-from lavaman_rl.evaluate.tables import summarise, write_json
+from lavaman_rl.evaluate.tables import bootstrap_interval, summarise, write_json
 
 __all__ = ["split_seeds", "run_episode", "evaluate_policy", "select_checkpoint", "evaluate_checkpoint"]
 
@@ -104,7 +104,9 @@ def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "te
                     mode: str | None = None, recorder=None, method: str = "policy", progress: bool = True,
                     episodes_path: str | os.PathLike | None = None) -> dict:
     """Evaluate on ``n_episodes`` seeds of ``split`` per task → results dict (see ``tables.summarise``),
-    with ``seconds`` per task; per-episode rows are appended to ``episodes_path`` (JSON lines) if given."""
+    with ``seconds`` and ``score_interval`` (95 % bootstrap interval of the score over the episodes,
+    ``tables.bootstrap_interval``) per task; per-episode rows are appended to ``episodes_path`` (JSON
+    lines) if given."""
     rewards, successes, seconds = {}, {}, {}
     for task in tasks:
         env = _make_env(task, split, mode)
@@ -124,6 +126,7 @@ def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "te
     res = summarise(rewards, successes)
     for task in tasks:
         res[task]["seconds"] = seconds[task]
+        res[task]["score_interval"] = list(bootstrap_interval([100.0 * r for r in rewards[task]]))
     return res
 
 
@@ -190,7 +193,7 @@ def finetune_and_evaluate(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model = build_model(init, preset, text_encoder, tuple(image_size), freeze_backbone=train_cfg.freeze_backbone,
-                        model_overrides=model_overrides)
+                        model_overrides=model_overrides, place_head=train_cfg.place_head)
     data = AffordanceDemos(stores, max_episodes=max_episodes)
     finetune(model, data, train_cfg, out, progress=progress, desc=f"finetune {method}")
     ckpts = list_checkpoints(out)

@@ -4,9 +4,10 @@
 Each demonstration step gives an observation (RGB + height), an instruction and the oracle's pick and
 place poses; the labels are one-hot ``(u, v)`` for the pick and ``(θ, u, v)`` for the place (θ = the
 10° bin of ``place_yaw - pick_yaw``). The loss is the cross-entropy of the pick logits over ``H·W`` plus
-that of the place logits over ``R·H·W``; the place map is conditioned on the demonstrated pick (teacher
-forcing). Batches hold several samples (CLIPort trains with batch 1), drawn across all tasks given
-(multi-task), each with a random SE(2) transform applied to image, height and labels alike.
+that of the place logits over ``R·H·W`` (the expanded map or CLIPort's transport, ``place_head``); the
+place map is conditioned on the demonstrated pick (teacher forcing). Batches hold several samples
+(CLIPort trains with batch 1), drawn across all tasks given (multi-task), each with a random SE(2)
+transform applied to image, height and labels alike.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.agent import pose_labels
 from lavaman_rl.modules import load_lavaman, make_lavaman
 from lavaman_rl.modules.heads.affordance import (
+    PLACE_HEADS,
     LavaManAffordance,
     load_affordance,
     make_affordance_model,
@@ -70,6 +72,11 @@ class FinetuneConfig:
     keep_last: int = 0  # 0: keep every saved checkpoint (CLIPort protocol picks one on val seeds)
     log_every: int = 10
     seed: int = 0
+    place_head: str = "expanded"  # "expanded" (the paper's 36-channel map) | "transport" (CLIPort's)
+
+    def __post_init__(self):
+        if self.place_head not in PLACE_HEADS:
+            raise ValueError(f"place_head: expected one of {PLACE_HEADS}, got {self.place_head!r}")
 
 
 class AffordanceDemos:
@@ -161,9 +168,10 @@ def build_model(
 ) -> LavaManAffordance:
     """Backbone from a pretraining checkpoint directory (``init``, written by ``save_lavaman``) or a
     random init of ``preset`` with ``image_size`` (the position-grid size) and ``model_overrides`` (e.g.
-    ``{"patch_size": 8}`` with ``image_size=(160, 80)``, matching a pretraining run), plus a fresh
-    affordance head. The backbone sees the observation at one token per 16 pixels (see
-    ``LavaManAffordance``)."""
+    ``{"goal_residual": True}`` with ``image_size=(160, 80)``, matching a pretraining run), plus a fresh
+    affordance head (``head_kwargs``: ``AffordanceHeadConfig`` fields, e.g. ``place_head="transport"``).
+    The backbone sees the observation resized to the size it was built for when the 320×160 map is an
+    integer multiple of it, else the full map (``native_cell_size``)."""
     if init:
         if not (Path(init) / "config.json").is_file():
             raise FileNotFoundError(f"init={init!r}: expected a pretraining checkpoint directory with config.json")
@@ -252,6 +260,9 @@ def finetune(
     torch.manual_seed(cfg.seed)
     random.seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
+    if model.head.cfg.place_head != cfg.place_head:
+        raise ValueError(f"cfg.place_head={cfg.place_head!r} but the model's head is {model.head.cfg.place_head!r}; "
+                         "build the model with build_model(..., place_head=cfg.place_head)")
     if cfg.freeze_backbone and not model.freeze_backbone:
         model.freeze_backbone = True
         model.backbone.requires_grad_(False)

@@ -11,6 +11,10 @@ Here each stage upsamples (the product of the 4 factors is the patch size, so ``
 a residual 3×3 conv block. The place branch is conditioned on the pick (its decoder feature added to
 every cell and a marker channel at the pick pixel), so the placement and rotation follow the object
 picked; during training the pick is the demonstrated one, at inference the argmax of the pick map.
+
+``place_head="transport"`` replaces the expanded place map with CLIPort's transport (rotated crops
+around the pick cross-correlated with a key map, ``modules/heads/transport.py``); both write the same
+``[B, R, H, W]`` place logits and are trained, saved and evaluated by the same code.
 """
 
 from __future__ import annotations
@@ -31,8 +35,11 @@ from lavaman_rl.atomic import atomic_write, atomic_write_text
 from lavaman_rl.images import resize_uint8
 
 from ..pixels import normalize
+from .transport import TransportQuery, correlate, rotated_crops
 
-__all__ = ["AffordanceHead", "AffordanceHeadConfig", "upsample_factors"]
+__all__ = ["AffordanceHead", "AffordanceHeadConfig", "PLACE_HEADS", "upsample_factors", "native_cell_size"]
+
+PLACE_HEADS = ("expanded", "transport")  # the paper's 36-channel map | CLIPort's transport
 
 DEFAULT_CHANNELS = (64, 32, 16, 8)  # measured on 2 CPU cores: ~30 ms per action for the head
 
@@ -60,11 +67,27 @@ def upsample_factors(cell_size: int, stages: int = 4) -> list[int]:
     return sorted(factors, reverse=True)
 
 
+def native_cell_size(backbone_config, image_size: tuple[int, int] = (320, 160)) -> int:
+    """Map pixels per backbone token when the backbone sees the map at the size it was built for.
+
+    A backbone built for ``image_size / f`` (the same integer ``f`` for height and width, e.g. 160×80
+    for the 320×160 map) sees the map resized to its own size, ``f · patch`` map pixels per token
+    (patch 16 at 160×80 → 32, patch 8 at 160×80 → 16); any other backbone size (e.g. 224×224) gets 16:
+    the full map at patch 16, position grid interpolated."""
+    (h, w), (bh, bw) = image_size, backbone_config.image_size
+    if h % bh == 0 and w % bw == 0 and h // bh == w // bw:
+        return h // bh * backbone_config.patch_size
+    return 16
+
+
 class AffordanceHeadConfig:
     """Plain settings of the head (kept JSON-friendly: see ``to_dict``).
 
     ``cell_size``: full-resolution pixels per token of the backbone grid (16 for patch 16 on the
-    320×160 map, also for patch 8 on a 160×80 copy of it)."""
+    320×160 map or patch 8 on a 160×80 copy of it, 32 for patch 16 on a 160×80 copy).
+    ``place_head``: ``"expanded"`` (one 1×1 conv to ``rotations`` channels, the paper's) or
+    ``"transport"`` (CLIPort's: ``crop_size`` px crops around the pick, rotated ``rotations`` times,
+    correlated with a ``transport_dim``-channel key map at 1/``transport_stride`` resolution)."""
 
     def __init__(
         self,
@@ -73,17 +96,30 @@ class AffordanceHeadConfig:
         image_size: tuple[int, int] = (320, 160),
         channels: tuple[int, ...] = DEFAULT_CHANNELS,
         rotations: int = 36,
+        place_head: str = "expanded",
+        crop_size: int = 64,
+        transport_dim: int = 3,
+        transport_stride: int = 2,
     ):
         if len(channels) != 4:
             raise ValueError(f"channels: expected 4 stage widths, got {channels}")
         h, w = image_size
         if h % cell_size or w % cell_size:
             raise ValueError(f"image_size {image_size} is not divisible by cell_size {cell_size}")
+        if place_head not in PLACE_HEADS:
+            raise ValueError(f"place_head: expected one of {PLACE_HEADS}, got {place_head!r}")
+        if transport_stride < 1 or h % transport_stride or w % transport_stride or crop_size % (2 * transport_stride):
+            raise ValueError(f"transport_stride {transport_stride}: must divide image_size {image_size} and "
+                             f"crop_size {crop_size} into an even number of pixels")
         self.decoder_width = int(decoder_width)
         self.cell_size = int(cell_size)
         self.image_size = (int(h), int(w))
         self.channels = tuple(int(c) for c in channels)
         self.rotations = int(rotations)
+        self.place_head = place_head
+        self.crop_size = int(crop_size)
+        self.transport_dim = int(transport_dim)
+        self.transport_stride = int(transport_stride)
 
     def to_dict(self) -> dict:
         return {
@@ -92,16 +128,25 @@ class AffordanceHeadConfig:
             "image_size": list(self.image_size),
             "channels": list(self.channels),
             "rotations": self.rotations,
+            "place_head": self.place_head,
+            "crop_size": self.crop_size,
+            "transport_dim": self.transport_dim,
+            "transport_stride": self.transport_stride,
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> "AffordanceHeadConfig":
+        """Inverse of ``to_dict``; checkpoints written before the transport option read as ``expanded``."""
         return cls(
             decoder_width=d["decoder_width"],
             cell_size=d["cell_size"],
             image_size=tuple(d["image_size"]),
             channels=tuple(d["channels"]),
             rotations=d["rotations"],
+            place_head=d.get("place_head", "expanded"),
+            crop_size=d.get("crop_size", 64),
+            transport_dim=d.get("transport_dim", 3),
+            transport_stride=d.get("transport_stride", 2),
         )
 
 
@@ -162,12 +207,17 @@ class AffordanceHead(TensorDictModuleBase):
         super().__init__()
         self.cfg = cfg
         self.pick_trunk = _Trunk(cfg, _SKIP_CHANNELS)
-        self.place_trunk = _Trunk(cfg, _SKIP_CHANNELS + 1)
-        self.pick_cond = nn.Linear(cfg.decoder_width, cfg.decoder_width)
         self.pick_out = nn.Conv2d(cfg.channels[-1], 1, 1)
-        self.place_out = nn.Conv2d(cfg.channels[-1], cfg.rotations, 1)
-        nn.init.zeros_(self.pick_cond.weight)
-        nn.init.zeros_(self.pick_cond.bias)
+        if cfg.place_head == "expanded":
+            self.place_trunk = _Trunk(cfg, _SKIP_CHANNELS + 1)
+            self.pick_cond = nn.Linear(cfg.decoder_width, cfg.decoder_width)
+            self.place_out = nn.Conv2d(cfg.channels[-1], cfg.rotations, 1)
+            nn.init.zeros_(self.pick_cond.weight)
+            nn.init.zeros_(self.pick_cond.bias)
+        else:  # transport: the key map sees the scene, the query the rotated crops around the pick
+            self.place_trunk = _Trunk(cfg, _SKIP_CHANNELS)
+            self.place_out = nn.Conv2d(cfg.channels[-1], cfg.transport_dim, 1)
+            self.query = TransportQuery(_SKIP_CHANNELS, cfg.decoder_width, cfg.transport_dim)
 
     # -- pieces ------------------------------------------------------------------------------------
     def _grid(self, decoded: torch.Tensor) -> torch.Tensor:
@@ -210,6 +260,8 @@ class AffordanceHead(TensorDictModuleBase):
         rows = pick_pix[:, 0].clamp(0, h - 1)
         cols = pick_pix[:, 1].clamp(0, w - 1)
         cell = grid[torch.arange(b, device=grid.device), :, rows // p, cols // p]  # [B, Dd]
+        if self.cfg.place_head == "transport":
+            return self.transport_logits(grid, skip, torch.stack([rows, cols], -1), cell)
         grid = grid + self.pick_cond(cell)[:, :, None, None]
         r = torch.arange(h, device=skip.device)
         c = torch.arange(w, device=skip.device)
@@ -217,6 +269,25 @@ class AffordanceHead(TensorDictModuleBase):
         near_c = (c[None, :] - cols[:, None]).abs() <= p // 2  # [B, W]
         marker = (near_r[:, None, :, None] & near_c[:, None, None, :]).to(skip.dtype)  # patch-sized square
         return self.place_out(self.place_trunk(grid, torch.cat([skip, marker], dim=1)))
+
+    def transport_logits(self, grid: torch.Tensor, skip: torch.Tensor, pick_pix: torch.Tensor,
+                         cell: torch.Tensor) -> torch.Tensor:
+        """CLIPort's transport: key map ``[B, D, H/s, W/s]`` (trunk output, ``s × s`` mean-pooled), query
+        kernels from the skip input's ``crop_size`` px crop around ``pick_pix`` ``[B, 2]`` rotated
+        ``R`` times (``[B, R, D, k/s, k/s]``), their correlation upsampled ×s → ``[B, R, H, W]``.
+        The logits are scaled by ``1/sqrt(D · (k/s)²)``, the number of products each one sums."""
+        s = self.cfg.transport_stride
+        key = self.place_out(self.place_trunk(grid, skip))
+        small = skip
+        if s > 1:
+            key, small = F.avg_pool2d(key, s), F.avg_pool2d(skip, s)
+        centre = (pick_pix.to(torch.float32) + 0.5) / s - 0.5  # the pick in the pooled map's pixels
+        k = self.cfg.crop_size // s
+        kernels = self.query(rotated_crops(small, centre, k, self.cfg.rotations), cell)
+        out = correlate(key, kernels) / math.sqrt(self.cfg.transport_dim * k * k)
+        if s > 1:
+            out = F.interpolate(out, scale_factor=s, mode="bilinear", align_corners=False)
+        return out
 
     @staticmethod
     def argmax_pick(pick: torch.Tensor) -> torch.Tensor:
@@ -265,9 +336,9 @@ class LavaManAffordance(TensorDictModuleBase):
     (B strings) and optionally ``AFFORD_PICK_PIX``; writes ``DECODED``, ``GOAL_PRED`` (at the backbone's
     input size), ``AFFORD_PICK`` ``[B, H, W]`` and ``AFFORD_PLACE`` ``[B, R, H, W]``. Any goal image in
     the input is ignored (the goal is what the model imagines). The backbone sees the observation
-    resized to ``backbone_size`` (default: one token per ``cell_size`` pixels, i.e. 320×160 for patch 16
-    and 160×80 for patch 8); the head works at full resolution. ``freeze_backbone=True`` trains the
-    head only.
+    resized to ``backbone_size`` (default: one token per ``cell_size`` pixels, e.g. 320×160 for patch 16
+    and cell 16, 160×80 for patch 8 and cell 16 or for patch 16 and cell 32); the head works at full
+    resolution. ``freeze_backbone=True`` trains the head only.
     """
 
     in_keys = [keys.OBS_IMAGE, keys.OBS_HEIGHT, keys.INSTRUCTION]
@@ -307,8 +378,11 @@ class LavaManAffordance(TensorDictModuleBase):
 
 
 def make_affordance_model(backbone, freeze_backbone: bool = False, backbone_size=None, **head_kwargs) -> LavaManAffordance:
-    """Wraps a LaVA-Man ``backbone`` with a fresh head sized from its config (``image_size`` 320×160
-    and ``cell_size`` 16 by default; ``channels``, ``rotations`` overridable)."""
+    """Wraps a LaVA-Man ``backbone`` with a fresh head sized from its config (``image_size`` 320×160 and
+    ``cell_size`` from :func:`native_cell_size` by default, so the backbone sees the map at the size it
+    was built for; every ``AffordanceHeadConfig`` field overridable, e.g. ``place_head``)."""
+    image_size = tuple(head_kwargs.get("image_size", (320, 160)))
+    head_kwargs.setdefault("cell_size", native_cell_size(backbone.config, image_size))
     cfg = AffordanceHeadConfig(backbone.config.decoder_width, **head_kwargs)
     return LavaManAffordance(backbone, AffordanceHead(cfg), freeze_backbone, backbone_size)
 

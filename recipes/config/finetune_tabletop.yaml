@@ -1,16 +1,18 @@
 # Affordance fine-tuning on tabletop tasks + CLIPort-protocol evaluation (paper Tables 1 and 2).
 #   python recipes/finetune_tabletop.py                       # put-block-in-bowl from scratch, small
 #   python recipes/finetune_tabletop.py init=runs/pretrain/model tasks='[put-block-in-bowl,packing-boxes-pairs]'
+#   python recipes/finetune_tabletop.py train.place_head=transport  # CLIPort's transport instead of the expanded map
+defaults:
+  - backbone@model: tiny_cpu  # scratch backbone (model.preset, model.image_size, model.overrides): the CPU pretraining shape
+  - _self_
 method: lavaman              # column name in the tables
 tasks: [put-block-in-bowl]
 mode: seen                   # task variant (colours / objects): seen | unseen | full
 n_demos: 20                  # training episodes per task (train seeds 0, 2, 4, ...)
 demos_root: null             # <root>/<task>/ DemoStores; null: ${out}/demos (missing ones are collected with the oracle)
 init: null                   # pretraining checkpoint dir (save_lavaman: config.json + model.safetensors); null = no pre-training
-preset: tiny                 # backbone preset when init is null
-text_encoder: minilm
-image_size: [160, 80]        # scratch backbone: position grid and input size (one token per 16 px of the 320x160 map)
-model_overrides: {patch_size: 8}  # scratch backbone: LavaManConfig fields; match the pretraining run (tiny_cpu preset)
+model:                       # scratch backbone when init is null; the backbone sees the 320x160 map resized to model.image_size
+  text_encoder: minilm
 train:
   steps: 300
   batch_size: 8
@@ -28,6 +30,7 @@ train:
   keep_last: 0
   log_every: 10
   seed: 0
+  place_head: expanded       # expanded (the paper's 36-channel map) | transport (CLIPort's rotated-crop correlation)
 eval:
   n_val: 3                   # val seeds per task per checkpoint (CLIPort: checkpoint chosen on val)
   n_test: 10                 # test seeds per task (paper: 100)

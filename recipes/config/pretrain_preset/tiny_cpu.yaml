@@ -1,11 +1,10 @@
 # @package _global_
 # CPU default: the tiny network on half-resolution tabletop images (320x160 -> 160x80, 10x5 patches).
-model:
-  preset: tiny
-  image_size: [160, 80]
-  # the head predicts start + change (zero-initialised): with ~1 % of pixels changing between start and
-  # goal, copying the start image is a strong baseline a small CPU run otherwise never reaches (docs/pretraining.md)
-  overrides: {goal_residual: true}
+# Its shape (model.preset, model.image_size, model.overrides) is the CPU backbone, config/backbone/tiny_cpu.yaml,
+# which the fine-tuning default reads too.
+defaults:
+  - /backbone@model: tiny_cpu
+  - _self_
 train:
   batch_size: 16
   base_lr: 1.6e-2     # lr = 1.6e-2 * 16 / 256 = 1e-3
