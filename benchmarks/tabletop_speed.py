@@ -5,7 +5,7 @@ uses both cores.
 
     python benchmarks/tabletop_speed.py                 # 3 oracle demos per task
     python benchmarks/tabletop_speed.py --demos 10 --tasks put-block-in-bowl --json out.jsonl
-    python benchmarks/tabletop_speed.py --cliport-root ~/src/cliport   # also time CLIPort's env + oracle
+    python benchmarks/tabletop_speed.py --cliport-root DIR   # also time CLIPort's env + oracle from a checkout
 
 Without ``--cliport-root`` the "x CLIPort" column divides by *recorded* figures of CLIPort's own
 environment + oracle (``CLIPORT_RECORDED_*`` below, not measured by the run that prints them). With
