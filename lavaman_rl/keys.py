@@ -1,4 +1,4 @@
-"""Every TensorDict key the project uses, in one place (see DESIGN.md).
+"""Every TensorDict key the project uses, in one place (the model's keys are described in docs/model.md).
 
 Nested keys are tuples. Images are uint8 ``[*B, 3, H, W]`` in storage and env outputs; modules
 normalise internally.

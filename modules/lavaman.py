@@ -139,7 +139,7 @@ PRESETS: dict[str, dict] = {
 class LavaMan(TensorDictSequential):
     """text → masker → encoder → fusion → decoder → head. Input: ``OBS_IMAGE`` uint8 ``[B,3,H,W]``,
     ``INSTRUCTION`` (B strings), optional ``GOAL_IMAGE`` (absent → goal fully masked) and
-    ``GOAL_MASK`` (used instead of sampling). Outputs: see DESIGN.md ``("lavaman", ...)`` keys.
+    ``GOAL_MASK`` (used instead of sampling). Outputs: the ``("lavaman", ...)`` keys of ``lavaman_rl/keys.py``.
     Pass a fresh tensordict per call: a ``GOAL_MASK`` left from a previous call is reused."""
 
     def __init__(self, config: LavaManConfig, text: TextEncoder, masker: GoalMasker, encoder: SiameseViT,

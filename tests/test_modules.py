@@ -28,13 +28,7 @@ from lavaman_rl.modules.vit import gather_visible, scatter_visible
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small models gain little from threads and stall badly when the shared CPUs are busy."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 class HashText(TextEncoder):

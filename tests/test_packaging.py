@@ -1,4 +1,6 @@
-"""The package layout: card top level on disk, namespaced imports, layering rules of DESIGN.md."""
+"""The package layout: card top level on disk, namespaced imports, and the layering rules of the
+README ("Layers": networks and envs import neither each other nor the training, evaluation and
+Rerun layers; the networks not the data layer either)."""
 import ast
 import shutil
 import subprocess
@@ -47,7 +49,7 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-# what each layer must not import (DESIGN.md "Data flows one way")
+# what each layer must not import (README, "Layers")
 FORBIDDEN = {
     "modules": ("lavaman_rl.envs", "lavaman_rl.train", "lavaman_rl.evaluate", "lavaman_rl.viz", "lavaman_rl.data", "lavaman_rl.transforms"),
     "envs": ("lavaman_rl.modules", "lavaman_rl.train", "lavaman_rl.evaluate", "lavaman_rl.viz", "lavaman_rl.transforms"),
@@ -58,4 +60,4 @@ FORBIDDEN = {
 def test_layering(layer):
     for f in (ROOT / layer).rglob("*.py"):
         bad = [m for m in _imports(f) if m.startswith(FORBIDDEN[layer])]
-        assert not bad, f"{f.relative_to(ROOT)} imports {bad}, which DESIGN.md's layering forbids"
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}, which the README's layering forbids"

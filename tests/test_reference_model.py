@@ -32,12 +32,7 @@ REFERENCE_NEVER_USED = 5_191_424
 REFERENCE_TRAINED = REFERENCE_TRAINABLE - REFERENCE_NEVER_USED  # 77,488,640
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 class FixedText(TextEncoder):

@@ -165,15 +165,13 @@ def resized_copy(src: str | os.PathLike, dst: str | os.PathLike, image_size: Seq
         if (dst / "shards" / name).is_dir():
             continue
         td = sh.td
-        out = TensorDict({"start": resize_uint8(td["start"][:0], (h, w)), "goal": resize_uint8(td["goal"][:0], (h, w)),
-                          "pick": td["pick"][:0], "place": td["place"][:0]}, batch_size=[0])
         parts = []
         for i in range(0, sh.count, chunk):
             parts.append(TensorDict({"start": resize_uint8(td["start"][i:i + chunk], (h, w)),
                                      "goal": resize_uint8(td["goal"][i:i + chunk], (h, w)),
                                      "pick": _plain(td["pick"][i:i + chunk]), "place": _plain(td["place"][i:i + chunk])},
                                     batch_size=[min(chunk, sh.count - i)]))
-        out = torch.cat(parts) if parts else out
+        out = torch.cat(parts)  # a shard holds at least one pair
         tmp = dst / "shards" / f".tmp-{name}"
         if tmp.exists():
             shutil.rmtree(tmp)
@@ -337,9 +335,10 @@ class PairDataset(Dataset):
             },
             batch_size=[len(idx)],
         )
-        locs = [self._locate(i) for i in idx]
-        out.set(keys.INSTRUCTION, NonTensorStack(*[sh.instructions[j] for sh, j in locs], batch_size=[len(idx)]))
-        out.set(SOURCE, NonTensorStack(*[sh.source for sh, _ in locs], batch_size=[len(idx)]))
+        shards = [self.shards[int(j)] for j in k]
+        out.set(keys.INSTRUCTION, NonTensorStack(*[sh.instructions[int(j)] for sh, j in zip(shards, local)],
+                                                 batch_size=[len(idx)]))
+        out.set(SOURCE, NonTensorStack(*[sh.source for sh in shards], batch_size=[len(idx)]))
         return out
 
     def subset(self, indices: Sequence[int]) -> "PairDataset":
