@@ -8,19 +8,22 @@ Stages (each reuses its outputs when present, so an interrupted run resumes):
 1. oracle demonstrations per task → ``out/demos/<task>`` (DemoStore);
 2. goal-image pairs (first / last frame of every completed sub-goal + instruction) → ``out/pairs``
    (and ``out/pairs_nolang`` with a constant instruction for the ``no_language`` method);
-3. pretraining of the ``tiny`` preset (``lavaman_rl.train.pretrain``) → ``out/pretrain/model``;
-4. per method (pretrained, scratch, ...): affordance fine-tuning on the first ``n_demos`` episodes per
-   task, the checkpoint chosen on val seeds, test episodes → ``out/finetune/<method>/``;
-5. ``out/results.json`` ({method: {task: {score, success_rate, n_episodes}, average}}), ``out/table.md``
-   (paper Tables 1/2 layout), ``out/results.png`` (scores + fine-tuning loss curves),
-   ``out/rollouts_<method>.rrd`` and ``out/summary.json`` (stage timings).
+3. a short pretraining of the CPU backbone shape on those pairs (``lavaman_rl.train.pretrain``) →
+   ``out/pretrain/model`` (the ``lavaman`` row);
+4. per method: affordance fine-tuning on the first ``n_demos`` episodes per task, the checkpoint
+   chosen on val seeds, test episodes → ``out/finetune/<method>/``. ``shipped`` starts from the shipped
+   ``tiny-tabletop`` weights (26k pairs, 72 min of pretraining), ``lavaman`` from stage 3, ``scratch``
+   from a random init of the same network;
+5. ``out/results.json`` ({method: {task: {score, score_interval, success_rate, n_episodes}, average:
+   {score, score_interval, ...}}, plus ``lift``: every method minus scratch with its interval),
+   ``out/table.md`` (paper Tables 1/2 layout), ``out/results.png`` (scores with intervals + fine-tuning
+   loss curves), ``out/rollouts_<method>.rrd`` and ``out/summary.json`` (stage timings).
 """
 
 from __future__ import annotations
 
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -28,18 +31,21 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from lavaman_rl.data.collect import collect_oracle_demos  # noqa: E402
-from lavaman_rl.data.importers import pairs_from_demos  # noqa: E402
-from lavaman_rl.data.pairs import PairWriter  # noqa: E402
-from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_json  # noqa: E402
-from lavaman_rl.evaluate.tabletop import finetune_and_evaluate  # noqa: E402
-from lavaman_rl.train.affordance import FinetuneConfig, read_metrics  # noqa: E402
-from lavaman_rl.train.pretrain import PretrainConfig, pretrain  # noqa: E402
+from lavaman_rl.data.collect import collect_oracle_demos
+from lavaman_rl.data.importers import pairs_from_demos
+from lavaman_rl.data.pairs import PairWriter
+from lavaman_rl.evaluate.tables import average_interval, difference_interval, markdown_tables, plot_results, write_json
+from lavaman_rl.evaluate.tabletop import finetune_and_evaluate
+from lavaman_rl.train.affordance import FinetuneConfig, read_metrics
+from lavaman_rl.train.pretrain import PretrainConfig, pretrain
 
 NO_LANGUAGE = "."  # constant instruction of the no-language ablation (the pair format needs a non-empty one)
-LABELS = {"lavaman": "LaVA-Man (pretrained)", "scratch": "No pre-training", "no_language": "Pretrained w/o language"}
+LABELS = {
+    "shipped": "LaVA-Man (shipped tiny-tabletop)",
+    "lavaman": "LaVA-Man (pretrained here)",
+    "scratch": "No pre-training",
+    "no_language": "Pretrained here w/o language",
+}
 
 
 class _ConstantInstruction:
@@ -80,13 +86,31 @@ def stage_pretrain(cfg: DictConfig, pairs: Path, run: Path) -> Path:
         return model
     p = cfg.pretrain
     pc = PretrainConfig(
-        preset=p.preset, image_size=tuple(p.image_size), model_overrides=OmegaConf.to_container(p.model_overrides),
+        preset=cfg.model.preset, image_size=tuple(cfg.model.image_size),
+        model_overrides={**OmegaConf.to_container(cfg.model.overrides), "changed_weight": float(p.changed_weight)},
         batch_size=p.batch_size, base_lr=p.base_lr, warmup_steps=p.warmup_steps, total_steps=p.total_steps,
         amp=p.amp, mask_ratio=p.mask_ratio, seed=p.seed, threads=int(cfg.threads),
         eval_every=max(p.total_steps // 4, 1), viz_every=max(p.total_steps // 4, 1), ckpt_every=max(p.total_steps // 4, 1),
     )
     pretrain(pc, pairs, run)
     return model
+
+
+def episode_scores(run_dir: Path, tasks: list[str]) -> dict[str, list[float]]:
+    """Test-episode totals × 100 per task from ``run_dir/episodes.jsonl``."""
+    rows = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
+    return {t: [100.0 * r["total_reward"] for r in rows if r["task"] == t and r["split"] == "test"] for t in tasks}
+
+
+def lift_over(mine: dict[str, list[float]], base: dict[str, list[float]]) -> dict:
+    """Per task and on the average: ``{delta, delta_interval}`` of ``mine`` minus ``base`` (independent
+    test episodes, 95 % bootstrap interval of the difference)."""
+    out = {}
+    for name, tasks in [(t, [t]) for t in mine] + [("average", list(mine))]:
+        a, b = [mine[t] for t in tasks], [base[t] for t in tasks]
+        delta = sum(sum(x) / len(x) for x in a) / len(a) - sum(sum(x) / len(x) for x in b) / len(b)
+        out[name] = {"delta": delta, "delta_interval": list(difference_interval(a, b))}
+    return out
 
 
 def run(cfg: DictConfig) -> dict:
@@ -104,7 +128,7 @@ def run(cfg: DictConfig) -> dict:
     stores = stage_demos(cfg, out)
     times["demos"] = time.time() - t
 
-    inits: dict[str, str | None] = {"scratch": None}
+    inits: dict[str, str | None] = {"scratch": None, "shipped": cfg.shipped_weights}
     t = time.time()
     if "lavaman" in methods:
         pairs = stage_pairs(stores, out / "pairs", None)
@@ -116,21 +140,24 @@ def run(cfg: DictConfig) -> dict:
 
     tasks = list(cfg.tasks)
     ft = FinetuneConfig(**OmegaConf.to_container(cfg.finetune))
-    results, curves = {}, {}
+    results, curves, scores = {}, {}, {}
     for m in methods:
         t = time.time()
         res = finetune_and_evaluate(
             m, tasks, [stores[x] for x in tasks], out / "finetune" / m, ft, init=inits[m],
-            preset=cfg.pretrain.preset, image_size=tuple(cfg.pretrain.image_size),
-            model_overrides=OmegaConf.to_container(cfg.pretrain.model_overrides),
+            preset=cfg.model.preset, image_size=tuple(cfg.model.image_size),
+            model_overrides=OmegaConf.to_container(cfg.model.overrides),
             n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test), select_on_val=bool(cfg.eval.select_on_val),
             mode=cfg.mode, rrd_path=out / f"rollouts_{m}.rrd", max_episodes=int(cfg.n_demos),
         )
         times[f"finetune+eval {m}"] = time.time() - t
+        scores[m] = episode_scores(out / "finetune" / m, tasks)
+        res["average"]["score_interval"] = list(average_interval(list(scores[m].values())))
         results[LABELS[m]] = res
         curves[LABELS[m]] = [(r["step"], r["loss"]) for r in read_metrics(out / "finetune" / m)]
 
-    write_json(results, out / "results.json")
+    lift = {LABELS[m]: lift_over(scores[m], scores["scratch"]) for m in methods if m != "scratch" and "scratch" in methods}
+    write_json({**results, "lift": lift}, out / "results.json")
     table = markdown_tables(results)
     (out / "table.md").write_text(table)
     plot_results(results, out / "results.png", curves=curves)
@@ -138,6 +165,10 @@ def run(cfg: DictConfig) -> dict:
     write_json({"seconds": times, "methods": methods, "tasks": tasks, "n_demos": int(cfg.n_demos),
                 "n_test": int(cfg.eval.n_test), "config": OmegaConf.to_container(cfg)}, out / "summary.json")
     print("\n" + table)
+    for name, per in lift.items():
+        a = per["average"]
+        print(f"lift of {name} over scratch, average: {a['delta']:+.1f} [{a['delta_interval'][0]:+.1f}, "
+              f"{a['delta_interval'][1]:+.1f}]")
     print(f"wall time this run: {times['total'] / 60:.1f} min ({', '.join(f'{k} {v:.0f}s' for k, v in times.items())})")
     print(f"results: {out / 'results.json'}  plot: {out / 'results.png'}")
     for m in methods:

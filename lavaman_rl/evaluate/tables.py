@@ -17,6 +17,10 @@ __all__ = [
     "OOPP_TASKS",
     "summarise",
     "bootstrap_interval",
+    "mean_of_means_draws",
+    "quantile_interval",
+    "average_interval",
+    "difference_interval",
     "task_names",
     "validate_results",
     "markdown_tables",
@@ -93,6 +97,40 @@ def bootstrap_interval(values, level: float = 0.95, resamples: int = 10000, seed
     return float(lo), float(hi)
 
 
+def mean_of_means_draws(groups, resamples: int = 10000, seed: int = 0):
+    """Bootstrap draws ``[resamples]`` of the mean over groups (e.g. tasks) of each group's mean
+    (e.g. its episode scores), the members resampled with replacement within each group."""
+    import numpy as np
+
+    if not groups or any(len(g) == 0 for g in groups):
+        raise ValueError("groups: expected one or more non-empty lists of numbers")
+    rng = np.random.default_rng(seed)
+    draws = np.zeros(resamples)
+    for g in groups:
+        x = np.asarray(g, dtype=np.float64)
+        draws += x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+    return draws / len(groups)
+
+
+def quantile_interval(draws, level: float = 0.95) -> tuple[float, float]:
+    """The central ``level`` interval of bootstrap ``draws``."""
+    import numpy as np
+
+    lo, hi = np.quantile(np.asarray(draws), [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def average_interval(groups, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """95 % bootstrap interval of an average over tasks, the episodes of each task (``groups``: one list
+    of episode scores per task) resampled within their task."""
+    return quantile_interval(mean_of_means_draws(groups, seed=seed), level)
+
+
+def difference_interval(groups_a, groups_b, level: float = 0.95) -> tuple[float, float]:
+    """Interval of ``mean_of_means(a) - mean_of_means(b)`` for two independent sets of episodes."""
+    return quantile_interval(mean_of_means_draws(groups_a, seed=1) - mean_of_means_draws(groups_b, seed=2), level)
+
+
 def validate_results(res: dict) -> None:
     """Raise ``ValueError`` naming the field when ``res`` does not follow the per-method schema."""
     if not isinstance(res, dict) or "average" not in res:
@@ -112,22 +150,31 @@ def validate_results(res: dict) -> None:
             raise ValueError(f"results[{task!r}]['n_episodes']: expected >= 1")
 
 
+def _score_cell(row: dict) -> str:
+    """``48.3`` or, with an interval, ``48.3 [35.3, 61.3]``."""
+    iv = row.get("score_interval")
+    return f"{row['score']:.1f}" + (f" [{iv[0]:.1f}, {iv[1]:.1f}]" if iv else "")
+
+
 def _table(by_method: dict[str, dict], columns: dict[str, str], title: str) -> str:
     present = [t for t in columns if any(t in r for r in by_method.values())]
     if not present:
         return ""
     head = "| Method | " + " | ".join(columns[t] for t in present) + " | Average |"
     sep = "|---|" + "---:|" * (len(present) + 1)
-    lines = [f"**{title}** (score = mean total reward × 100; n = test episodes per task)", "", head, sep]
+    lines = [f"**{title}** (score = mean total reward × 100 [95 % bootstrap interval over episodes]; "
+             "n = test episodes per task)", "", head, sep]
     for method, res in by_method.items():
         cells, scores = [], []
         for t in present:
             if t in res:
-                cells.append(f"{res[t]['score']:.1f}")
+                cells.append(_score_cell(res[t]))
                 scores.append(res[t]["score"])
             else:
                 cells.append("–")
         avg = f"{sum(scores) / len(scores):.1f}" if scores else "–"
+        if scores and len(scores) == len(task_names(res)) and "score_interval" in res.get("average", {}):
+            avg = _score_cell(res["average"])
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {avg} |")
     n = sorted({r[t]["n_episodes"] for r in by_method.values() for t in present if t in r})
     lines += ["", f"n = {', '.join(map(str, n))}"]
@@ -158,7 +205,8 @@ def plot_results(
     path: str | os.PathLike,
     curves: dict[str, list[tuple[int, float]]] | None = None,
 ) -> None:
-    """PNG: grouped bars of per-task scores per method, and (optional) training-loss curves per method."""
+    """PNG: grouped bars of per-task scores per method (95 % intervals as error bars where the results
+    carry ``score_interval``), and (optional) training-loss curves per method."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -172,8 +220,13 @@ def plot_results(
     width = 0.8 / max(len(by_method), 1)
     for i, (method, res) in enumerate(by_method.items()):
         xs = [j + i * width for j in range(len(tasks) + 1)]
-        ys = [res[t]["score"] if t in res else 0.0 for t in tasks] + [res["average"]["score"]]
-        bars = ax.bar(xs, ys, width, label=method)
+        rows = [res.get(t, {"score": 0.0}) for t in tasks] + [res["average"]]
+        ys = [r["score"] for r in rows]
+        err = None
+        if all("score_interval" in r for r in rows):
+            err = [[y - r["score_interval"][0] for y, r in zip(ys, rows)],
+                   [r["score_interval"][1] - y for y, r in zip(ys, rows)]]
+        bars = ax.bar(xs, ys, width, label=method, yerr=err, capsize=2)
         ax.bar_label(bars, fmt="%.0f", fontsize=7)
     ax.set_xticks([j + 0.4 - width / 2 for j in range(len(tasks) + 1)])
     ax.set_xticklabels(tasks + ["average"], rotation=30, ha="right", fontsize=8)

@@ -31,6 +31,7 @@ from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.agent import pose_labels
 from lavaman_rl.modules import load_lavaman, make_lavaman
+from lavaman_rl.modules.zoo import SHIPPED, is_shipped_name
 from lavaman_rl.modules.heads.affordance import (
     PLACE_HEADS,
     LavaManAffordance,
@@ -166,15 +167,17 @@ def build_model(
     model_overrides: dict | None = None,
     **head_kwargs,
 ) -> LavaManAffordance:
-    """Backbone from a pretraining checkpoint directory (``init``, written by ``save_lavaman``) or a
+    """Backbone from a pretraining checkpoint directory (``init``, written by ``save_lavaman``, or the name
+    of shipped weights, e.g. ``"tiny-tabletop"``) or a
     random init of ``preset`` with ``image_size`` (the position-grid size) and ``model_overrides`` (e.g.
     ``{"goal_residual": True}`` with ``image_size=(160, 80)``, matching a pretraining run), plus a fresh
     affordance head (``head_kwargs``: ``AffordanceHeadConfig`` fields, e.g. ``place_head="transport"``).
     The backbone sees the observation resized to the size it was built for when the 320×160 map is an
     integer multiple of it, else the full map (``native_cell_size``)."""
     if init:
-        if not (Path(init) / "config.json").is_file():
-            raise FileNotFoundError(f"init={init!r}: expected a pretraining checkpoint directory with config.json")
+        if not is_shipped_name(init) and not (Path(init) / "config.json").is_file():
+            raise FileNotFoundError(f"init={init!r}: expected a pretraining checkpoint directory with config.json "
+                                    f"or a shipped model name {sorted(SHIPPED)}")
         backbone = load_lavaman(init)
     else:
         backbone = make_lavaman(preset, text_encoder=text_encoder, image_size=tuple(image_size), **(model_overrides or {}))

@@ -1,7 +1,11 @@
 # `make demo`: the end-to-end main job on the embedded default (2 CPU cores, < ~30 min on an idle machine).
-#   demos (oracle) -> goal-image pairs -> pretrain tiny -> fine-tune pretrained and scratch on the same demos
-#   -> checkpoint chosen on val seeds -> test episodes -> table, results.json, results.png, rollouts .rrd
+#   demos (oracle) -> goal-image pairs -> a short pretraining here -> fine-tune the shipped weights, the
+#   short pretraining and scratch on the same demos -> checkpoint chosen on val seeds -> test episodes
+#   -> table with 95 % intervals, results.json (with the lift over scratch), results.png, rollouts .rrd
 # Every stage reuses its outputs when present (re-running resumes).
+defaults:
+  - backbone@model: tiny_cpu   # the network of every method: the shipped weights' shape
+  - _self_
 out: runs/main_job
 threads: 2
 mode: seen
@@ -12,16 +16,16 @@ pretrain_episodes:             # oracle episodes per task whose sub-goal (start,
   packing-boxes-pairs: 20
   packing-objects-seq: 20
   stack-block-pyramid-seq: 10
-methods: [lavaman, scratch]    # lavaman: pretrained; scratch: no pre-training; no_language: pretrained with a blank instruction
-pretrain:
-  preset: tiny
-  image_size: [160, 80]        # half-resolution maps, patch 8: the 20x10 token grid of the 320x160 map
-  model_overrides: {patch_size: 8}
+methods: [shipped, lavaman, scratch]  # shipped: the shipped weights; lavaman: pretrained here (stage 3);
+                               # scratch: no pre-training; no_language: pretrained here with a blank instruction
+shipped_weights: tiny-tabletop # name (modules/zoo.py) or save_lavaman directory of the `shipped` row
+pretrain:                      # the short pretraining of the `lavaman` row (network: `model`)
+  changed_weight: 20.0         # changed-patch loss weight, as for the shipped weights (docs/pretraining.md)
   batch_size: 16
-  base_lr: 1.5e-3              # lr = base_lr * batch / 256
+  base_lr: 8.0e-3              # lr = base_lr * batch / 256 (5e-4)
   warmup_steps: 30
-  total_steps: 400
-  amp: auto
+  total_steps: 600
+  amp: fp32                    # tiny matmuls: bf16 no faster on these CPUs (docs/pretraining.md)
   mask_ratio: 0.95
   seed: 0
 finetune:

@@ -1,0 +1,275 @@
+"""The data-efficiency study: score against the number of demonstrations, per backbone (paper Table 1's
+"No pre-training" vs "LaVA-Man" rows, at several demo counts).
+
+A *cell* is one (demo count, backbone, task): the affordance model is fine-tuned on the first
+``n_demos`` oracle episodes of the task, the checkpoint is chosen on val seeds, and the test seeds
+are read once. Every cell lives in ``root/<n>demos/<backbone>/<task>/`` (the layout of
+``finetune_and_evaluate``), so an interrupted study resumes cell by cell and inside a cell.
+
+``aggregate(root, ...)`` reads the finished cells and returns the study's results: per cell the test
+score with its 95 % bootstrap interval over episodes, the chosen checkpoint and its val score, the
+final training loss and the score on the training scenes (memorisation); per (demo count, backbone)
+the average over tasks with an interval (episodes resampled within each task); per demo count the
+lift of every backbone over ``scratch`` with an interval of the difference.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lavaman_rl.atomic import atomic_write, atomic_write_text, read_json
+from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, difference_interval, write_json
+
+__all__ = ["Cell", "cell_dir", "run_cell", "read_cell", "aggregate", "check_targets", "markdown", "plot"]
+
+BASELINE = "scratch"  # the backbone every lift is measured against
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One fine-tuning run of the study."""
+
+    n_demos: int
+    backbone: str  # column name, e.g. "pretrained", "scratch"
+    task: str
+    init: str | None  # shipped name or save_lavaman directory; None = random init
+    steps: int
+    save_every: int
+
+
+def cell_dir(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -> Path:
+    return Path(root) / f"{n_demos}demos" / backbone / task
+
+
+def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n_val: int, n_test: int,
+             n_train_scenes: int, mode: str | None, threads: int = 1, progress: bool = False) -> dict:
+    """Fine-tune and evaluate one cell (resuming), then score the chosen checkpoint on the first
+    ``min(n_demos, n_train_scenes)`` training scenes (``train_scenes.json``). Returns ``read_cell``."""
+    import torch
+
+    from lavaman_rl.data.demos import DemoStore
+    from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, finetune_and_evaluate
+    from lavaman_rl.train.affordance import FinetuneConfig
+
+    torch.set_num_threads(int(threads))
+    out = cell_dir(root, cell.n_demos, cell.backbone, cell.task)
+    store = DemoStore(Path(demos_root) / cell.task)
+    if len(store) < cell.n_demos:
+        raise ValueError(f"{cell}: {Path(demos_root) / cell.task} holds {len(store)} episodes, need {cell.n_demos}")
+    cfg = FinetuneConfig(**{**train, "steps": cell.steps, "save_every": cell.save_every})
+    res = finetune_and_evaluate(
+        cell.backbone, [cell.task], [store], out, cfg, init=cell.init, preset=model["preset"],
+        text_encoder=model.get("text_encoder", "minilm"), image_size=tuple(model["image_size"]),
+        model_overrides=model.get("overrides"), n_val=n_val, n_test=n_test, select_on_val=True, mode=mode,
+        rrd_path=None, max_episodes=cell.n_demos, progress=progress,
+    )
+    n_train = min(cell.n_demos, n_train_scenes)
+    path = out / "train_scenes.json"
+    old = read_json(path, "training-scene results") if path.is_file() else {}
+    if n_train > 0 and (old.get("checkpoint") != res["checkpoint"]
+                        or old.get(cell.task, {}).get("n_episodes") != n_train):
+        ts = evaluate_checkpoint(out / "checkpoints" / res["checkpoint"], [cell.task], "train", n_train,
+                                 mode=mode, method=f"{cell.backbone}:train", progress=progress)
+        ts["checkpoint"] = res["checkpoint"]
+        write_json(ts, path)
+    return read_cell(root, cell.n_demos, cell.backbone, cell.task)
+
+
+def _episode_scores(out: Path, task: str) -> list[float]:
+    rows = [json.loads(ln) for ln in (out / "episodes.jsonl").read_text().splitlines() if ln.strip()]
+    return [100.0 * r["total_reward"] for r in rows if r.get("task") == task and r.get("split", "test") == "test"]
+
+
+def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -> dict | None:
+    """A finished cell's row (None when its ``results.json`` is missing):
+    ``{n_demos, backbone, task, score, score_interval, success_rate, n_episodes, checkpoint,
+    val_score, final_loss, train_scenes_score, episode_scores}``."""
+    out = cell_dir(root, n_demos, backbone, task)
+    res_path = out / "results.json"
+    if not res_path.is_file():
+        return None
+    res = read_json(res_path, "cell results")
+    if task not in res:
+        raise ValueError(f"{res_path}: no entry for task {task!r}")
+    t = res[task]
+    val = read_json(out / "val.json", "val results") if (out / "val.json").is_file() else {}
+    ckpt = res.get("checkpoint")
+    metrics = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines() if ln.strip()] \
+        if (out / "metrics.jsonl").is_file() else []
+    ts_path = out / "train_scenes.json"
+    ts = read_json(ts_path, "training-scene results") if ts_path.is_file() else {}
+    scores = _episode_scores(out, task)
+    if len(scores) != t["n_episodes"]:
+        raise ValueError(f"{out}/episodes.jsonl: {len(scores)} test episodes for {task}, results.json says "
+                         f"{t['n_episodes']}")
+    return {
+        "n_demos": n_demos, "backbone": backbone, "task": task,
+        "score": t["score"], "score_interval": t.get("score_interval") or list(bootstrap_interval(scores)),
+        "success_rate": t["success_rate"], "n_episodes": t["n_episodes"], "checkpoint": ckpt,
+        "val_score": val.get(ckpt, {}).get("average", {}).get("score"),
+        "n_val": val.get(ckpt, {}).get(task, {}).get("n_episodes"),
+        "final_loss": metrics[-1]["loss"] if metrics else None,
+        "train_scenes_score": ts.get(task, {}).get("score") if ts.get("checkpoint") == ckpt else None,
+        "episode_scores": scores,
+    }
+
+
+def aggregate(rows: list[dict], tasks: list[str]) -> dict:
+    """Study results from cell rows (``read_cell``): ``{"cells": [...], "average": {n: {backbone:
+    {score, score_interval, n_tasks}}}, "lift": {n: {backbone: {task or "average": {delta,
+    delta_interval}}}}}``. An average (and a lift on it) exists only where every task has a cell."""
+    by = {(r["n_demos"], r["backbone"], r["task"]): r for r in rows}
+    ns = sorted({r["n_demos"] for r in rows})
+    backbones = list(dict.fromkeys(r["backbone"] for r in rows))
+    average: dict = {}
+    lift: dict = {}
+    for n in ns:
+        for b in backbones:
+            cells = [by.get((n, b, t)) for t in tasks]
+            if all(cells):
+                average.setdefault(str(n), {})[b] = {
+                    "score": float(np.mean([c["score"] for c in cells])),
+                    "score_interval": list(average_interval([c["episode_scores"] for c in cells])),
+                    "n_tasks": len(tasks),
+                }
+            if b == BASELINE:
+                continue
+            for name, pair_tasks in [(t, [t]) for t in tasks] + [("average", tasks)]:
+                mine = [by.get((n, b, t)) for t in pair_tasks]
+                base = [by.get((n, BASELINE, t)) for t in pair_tasks]
+                if not (all(mine) and all(base)):
+                    continue
+                iv = difference_interval([c["episode_scores"] for c in mine], [c["episode_scores"] for c in base])
+                delta = float(np.mean([c["score"] for c in mine]) - np.mean([c["score"] for c in base]))
+                lift.setdefault(str(n), {}).setdefault(b, {})[name] = {"delta": delta, "delta_interval": list(iv)}
+    cells = [{k: v for k, v in r.items() if k != "episode_scores"} for r in rows]
+    return {"tasks": tasks, "cells": cells, "average": average, "lift": lift}
+
+
+@dataclass
+class Target:
+    name: str
+    met: bool | None  # None: the cells it needs are missing
+    measured: str = ""
+
+
+def check_targets(res: dict, pretrained: str = "pretrained", anchor_task: str = "put-block-in-bowl") -> list[dict]:
+    """The study's targets, each met / not met / not measured, with the measured figures."""
+    cells = {(c["n_demos"], c["backbone"], c["task"]): c for c in res["cells"]}
+    out: list[Target] = []
+    avg = res["average"]
+    a10 = avg.get("10", {})
+    if pretrained in a10 and BASELINE in a10:
+        p, s = a10[pretrained], a10[BASELINE]
+        gap = p["score"] - s["score"]
+        separate = p["score_interval"][0] > s["score_interval"][1]
+        out.append(Target("10 demos: pretrained ≥ scratch + 15 on the average, intervals apart",
+                          gap >= 15 and separate, f"{p['score']:.1f} vs {s['score']:.1f} (gap {gap:+.1f}; "
+                          f"intervals {'apart' if separate else 'overlap'})"))
+    else:
+        out.append(Target("10 demos: pretrained ≥ scratch + 15 on the average, intervals apart", None))
+    for n, goal in ((10, 60.0), (100, 90.0)):
+        c = cells.get((n, pretrained, anchor_task))
+        out.append(Target(f"{anchor_task}, {n} demos: pretrained ≥ {goal:.0f}", None if c is None else c["score"] >= goal,
+                          "" if c is None else f"{c['score']:.1f}"))
+    ones = [(cells.get((1, pretrained, t)), cells.get((1, BASELINE, t))) for t in res["tasks"]]
+    if all(p and s for p, s in ones):
+        out.append(Target("1 demo: pretrained above scratch on every task", all(p["score"] > s["score"] for p, s in ones),
+                          ", ".join(f"{p['task']} {p['score']:.1f} vs {s['score']:.1f}" for p, s in ones)))
+    else:
+        out.append(Target("1 demo: pretrained above scratch on every task", None))
+    return [asdict(t) for t in out]
+
+
+def _fmt(score: float, iv) -> str:
+    return f"{score:.1f} [{iv[0]:.1f}, {iv[1]:.1f}]"
+
+
+def markdown(res: dict) -> str:
+    """Score tables (one per demo count: backbones × tasks + average, with 95 % intervals), the lift over
+    scratch, a memorisation table (train-scene score, final loss, val score, checkpoint) and the targets."""
+    tasks = res["tasks"]
+    cells = {(c["n_demos"], c["backbone"], c["task"]): c for c in res["cells"]}
+    ns = sorted({c["n_demos"] for c in res["cells"]})
+    backbones = list(dict.fromkeys(c["backbone"] for c in res["cells"]))
+    lines = []
+    for n in ns:
+        lines += [f"### {n} demonstration{'s' if n != 1 else ''} per task (test score, 95 % interval)", "",
+                  "| backbone | " + " | ".join(tasks) + " | average |", "|---" * (len(tasks) + 2) + "|"]
+        for b in backbones:
+            row = [(_fmt(c["score"], c["score_interval"]) + f" (n={c['n_episodes']})") if (c := cells.get((n, b, t)))
+                   else "—" for t in tasks]
+            a = res["average"].get(str(n), {}).get(b)
+            row.append(_fmt(a["score"], a["score_interval"]) if a else "—")
+            lines.append(f"| {b} | " + " | ".join(row) + " |")
+        for b, per in res["lift"].get(str(n), {}).items():
+            row = [_fmt(per[t]["delta"], per[t]["delta_interval"]) if t in per else "—" for t in tasks + ["average"]]
+            lines.append(f"| lift {b} − {BASELINE} | " + " | ".join(row) + " |")
+        lines.append("")
+    lines += ["### Memorisation and checkpoint choice", "",
+              "| demos | backbone | task | test | training scenes | final loss | val (n) | checkpoint |",
+              "|---|---|---|---|---|---|---|---|"]
+    for c in res["cells"]:
+        ts = "—" if c["train_scenes_score"] is None else f"{c['train_scenes_score']:.1f}"
+        fl = "—" if c["final_loss"] is None else f"{c['final_loss']:.2f}"
+        val = "—" if c["val_score"] is None else f"{c['val_score']:.1f} ({c['n_val']})"
+        lines.append(f"| {c['n_demos']} | {c['backbone']} | {c['task']} | {c['score']:.1f} | {ts} | {fl} | {val} | "
+                     f"{c['checkpoint']} |")
+    lines += ["", "### Targets", "", "| target | met | measured |", "|---|---|---|"]
+    for t in res.get("targets", []):
+        met = "not measured" if t["met"] is None else ("yes" if t["met"] else "no")
+        lines.append(f"| {t['name']} | {met} | {t['measured']} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(res: dict, path: str | os.PathLike) -> None:
+    """Score against demonstrations (log axis), one panel per task plus the average, one line per
+    backbone, 95 % intervals as error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = res["tasks"]
+    panels = tasks + ["average"]
+    backbones = list(dict.fromkeys(c["backbone"] for c in res["cells"]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.2), sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], panels):
+        for j, b in enumerate(backbones):
+            if name == "average":
+                pts = sorted((int(n), v[b]) for n, v in res["average"].items() if b in v)
+            else:
+                pts = sorted((c["n_demos"], c) for c in res["cells"] if c["backbone"] == b and c["task"] == name)
+            if not pts:
+                continue
+            x = np.array([p[0] for p in pts], dtype=float) * (1.0 + 0.06 * (j - (len(backbones) - 1) / 2))
+            y = np.array([p[1]["score"] for p in pts])
+            lo = y - np.array([p[1]["score_interval"][0] for p in pts])
+            hi = np.array([p[1]["score_interval"][1] for p in pts]) - y
+            ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=b)
+        ax.set_xscale("log")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("demonstrations")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("test score (95 % interval)")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+
+
+def write_outputs(res: dict, out: str | os.PathLike) -> None:
+    out = Path(out)
+    write_json(res, out / "results.json")
+    atomic_write_text(out / "table.md", markdown(res))
+    if res["cells"]:
+        plot(res, out / "data_efficiency.png")
+
+
+__all__ += ["write_outputs", "BASELINE"]

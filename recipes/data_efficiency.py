@@ -1,0 +1,90 @@
+"""Score against demonstrations, per backbone: the lift of pretraining, with 95 % intervals.
+
+    python recipes/data_efficiency.py                          # 10, 1 and 100 demos; pretrained vs scratch
+    python recipes/data_efficiency.py 'only=[10/*/*]' workers=2
+    python recipes/data_efficiency.py '+backbones.no_language=runs/abl_nolang/model'
+    python recipes/data_efficiency.py aggregate_only=true      # outputs from the finished cells
+
+Every (demo count, backbone, task) cell fine-tunes on the first n demos of the task with the same
+steps, seed and checkpoints, chooses its checkpoint on ``eval.n_val`` val seeds and reads
+``eval.n_test`` test seeds once (``lavaman_rl.evaluate.data_efficiency``). Cells run ``workers`` at a
+time and resume; ``out/results.json``, ``out/table.md`` and ``out/data_efficiency.png`` are rewritten
+after every finished cell.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from lavaman_rl.evaluate.data_efficiency import Cell, aggregate, check_targets, read_cell, run_cell, write_outputs
+
+
+def cells_of(cfg: DictConfig) -> list[Cell]:
+    """The study's cells in run order (budgets, then backbones, then tasks), filtered by ``only``."""
+    cells = [Cell(int(b.n_demos), name, task, init, int(b.steps), int(b.save_every))
+             for b in cfg.budgets for name, init in cfg.backbones.items() for task in cfg.tasks]
+    if cfg.only:
+        cells = [c for c in cells if any(fnmatch.fnmatch(f"{c.n_demos}/{c.backbone}/{c.task}", p) for p in cfg.only)]
+    return cells
+
+
+def outputs(cfg: DictConfig, out: Path) -> dict:
+    """results.json / table.md / data_efficiency.png from every finished cell of the full grid."""
+    rows = [r for b in cfg.budgets for name in cfg.backbones for t in cfg.tasks
+            if (r := read_cell(out, int(b.n_demos), name, t)) is not None]
+    res = aggregate(rows, list(cfg.tasks))
+    res["targets"] = check_targets(res)
+    res["config"] = OmegaConf.to_container(cfg)
+    write_outputs(res, out)
+    return res
+
+
+def run(cfg: DictConfig) -> dict:
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cells = [] if cfg.aggregate_only else cells_of(cfg)
+    demos_root = Path(cfg.demos_root) if cfg.demos_root else out / "demos"
+    if cells:
+        from lavaman_rl.data.collect import collect_oracle_demos
+
+        for task in dict.fromkeys(c.task for c in cells):
+            collect_oracle_demos(task, "train", max(c.n_demos for c in cells if c.task == task), demos_root / task,
+                                 mode=cfg.mode)
+    kw = dict(root=str(out), demos_root=str(demos_root), train=OmegaConf.to_container(cfg.train),
+              model=OmegaConf.to_container(cfg.model), n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
+              n_train_scenes=int(cfg.eval.n_train_scenes), mode=cfg.mode, threads=int(cfg.threads))
+    bar = tqdm(total=len(cells), desc="cells", dynamic_ncols=True)
+    if int(cfg.workers) <= 1:
+        for c in cells:
+            run_cell(c, **kw, progress=True)
+            bar.update()
+            outputs(cfg, out)
+    else:
+        with ProcessPoolExecutor(int(cfg.workers), mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_cell, c, **kw): c for c in cells}
+            for f in as_completed(futures):
+                row = f.result()
+                bar.update()
+                bar.write(f"{futures[f]}: test {row['score']:.1f} {row['score_interval']}")
+                outputs(cfg, out)
+    bar.close()
+    res = outputs(cfg, out)
+    print((out / "table.md").read_text())
+    print(f"results: {out / 'results.json'}  plot: {out / 'data_efficiency.png'}")
+    return res
+
+
+@hydra.main(version_base=None, config_path="config", config_name="data_efficiency")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
