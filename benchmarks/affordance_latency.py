@@ -18,18 +18,15 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.evaluate.agent import AffordancePolicy  # noqa: E402
-from lavaman_rl.train.affordance import build_model  # noqa: E402
+from lavaman_rl import keys
+from lavaman_rl.evaluate.agent import AffordancePolicy
+from lavaman_rl.train.affordance import build_model
 
 CONFIGS = {
     "tiny": [("tiny (CPU default: patch 16, 160x80)", (160, 80), {"goal_residual": True}),

@@ -18,21 +18,19 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl.data.demos import DemoStore  # noqa: E402
-from lavaman_rl.evaluate.agent import AffordancePolicy  # noqa: E402
-from lavaman_rl.evaluate.tables import bootstrap_interval, task_names  # noqa: E402
-from lavaman_rl.evaluate.tabletop import run_episode  # noqa: E402
-from lavaman_rl.modules.heads.affordance import load_affordance  # noqa: E402
-from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss, read_metrics  # noqa: E402
+from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.evaluate.agent import AffordancePolicy
+from lavaman_rl.evaluate.tables import bootstrap_interval, task_names
+from lavaman_rl.evaluate.tabletop import run_episode
+from lavaman_rl.modules.heads.affordance import load_affordance
+from lavaman_rl import keys
+from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss, read_metrics
 
 
 def episode_scores(run: Path, task: str) -> list[float]:

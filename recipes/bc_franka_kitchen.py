@@ -13,8 +13,15 @@ Steps (each reused when ``out`` already holds it):
 3. per backbone × task × view × seed: frozen features of the demo frames (``LavaManTransform``), the
    BatchNorm → 256 → 256 → 9 MLP on embedding ⊕ 9-D proprio, MSE / Adam 1e-3 / batch 32, evaluation
    rollouts every ``bc.eval_every`` steps;
-4. ``results.json`` (per-run curves + the table), ``success.png``, ``rollouts.rrd`` (both views,
-   actions, success of the final evaluations), ``metrics.jsonl``, and the Table 3(b) layout printed.
+4. ``results.json`` (per-run curves + the table), ``success.png``, ``rollouts.rrd``, ``metrics.jsonl``,
+   and the Table 3(b) layout printed.
+
+``rollouts.rrd`` (Rerun viewer 0.23.x) holds the first ``eval.record`` episodes of every run's final
+evaluation trained in this invocation, at ``<backbone>/<task>/seed<s>/ep<k>`` (``k`` counts over the
+policy cameras: ``views[v] × record + i``): both cameras, the 9 action components, success and the
+instruction, on the timelines ``step`` (within the episode) and ``trial`` (episode count); its layout
+(:func:`~lavaman_rl.viz.blueprints.kitchen_blueprint`, sent when the runs end) has a tab per task with a
+column per backbone and the task's success plot.
 """
 
 from __future__ import annotations
@@ -33,13 +40,14 @@ from lavaman_rl.data.kitchen_demos import (
     bc_dataset, demo_image_key, generate_kitchen_demos, import_r3m_demos, task_demos,
 )
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.evaluate.kitchen import KitchenEvaluator, kitchen_table, plot_success, summarise_runs
+from lavaman_rl.evaluate.kitchen import TABLE_COLUMNS, KitchenEvaluator, kitchen_table, plot_success, summarise_runs
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.modules import build_lavaman, load_lavaman
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
 from lavaman_rl.train.bc import BCConfig, train_bc
 from lavaman_rl.train.pretrain import PretrainConfig, pretrain
 from lavaman_rl.transforms import LavaManTransform
+from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
 from lavaman_rl.viz.rerun_log import RerunLog
 
 
@@ -90,12 +98,13 @@ def random_like(model, seed: int = 12345):
     return build_lavaman(copy.deepcopy(model.config), model.text).eval()
 
 
-def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, log_step, runs_dir: Path):
+def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, trial, runs_dir: Path):
+    """One BC run (reused when its JSON exists) → ``(run, next trial, recorded episodes)``."""
     slug = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_")
     path = runs_dir / f"{slug}__{task}__{view}__s{seed}.json"
     key = (name, task, view)
     if path.is_file():
-        return json.loads(path.read_text()), log_step
+        return json.loads(path.read_text()), trial, []
     demos = task_demos(store, task, cfg.demos.per_task)
     if key not in feats:
         tr = LavaManTransform(model, pool=cfg.pool)
@@ -105,14 +114,17 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, l
     torch.manual_seed(seed)
     policy = make_mlp_policy(feats[key].get(("lavaman", "embedding")).shape[-1])
     bc = BCConfig(steps=cfg.bc.steps, batch_size=cfg.bc.batch_size, lr=cfg.bc.lr, eval_every=cfg.bc.eval_every, seed=seed)
-    state = {"log_step": log_step}
+    state = {"trial": trial, "recorded": []}
 
     def evaluate(pol, step):
         final = step == bc.steps
         res = ev.evaluate(pol, cfg.eval.episodes, seed=1000 * seed + step, log=log if final else None,
-                          log_prefix=f"{slug}/{task}/{view}/seed{seed}",
-                          log_step=state["log_step"], record=cfg.eval.record if final else 0)
-        state["log_step"] = res.pop("log_step")
+                          log_prefix=f"{slug}/{task}/seed{seed}", trial=state["trial"],
+                          record=cfg.eval.record if final else 0,
+                          first_episode=list(cfg.views).index(view) * cfg.eval.record,
+                          log_name=f"{name}, seed {seed}, {view} policy")
+        state["trial"] = res.pop("trial")
+        state["recorded"] += [KitchenEpisode(task, name, p, n) for p, n in res.pop("recorded")]
         return res
 
     rows = train_bc(policy, feats[key], bc, evaluate=evaluate, metrics_path=Path(cfg.out) / "metrics.jsonl",
@@ -120,7 +132,7 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, l
     run = {"backbone": name, "task": task, "view": view, "seed": seed, "demos": len(demos),
            "evals": [{"step": r["step"], "success": r["success"], "loss": r["loss"]} for r in rows]}
     write_json(run, path)
-    return run, state["log_step"]
+    return run, state["trial"], state["recorded"]
 
 
 @hydra.main(config_path="config", config_name="bc_franka_kitchen", version_base=None)
@@ -141,21 +153,23 @@ def main(cfg: DictConfig) -> None:
     runs_dir = out / "runs"
     runs_dir.mkdir(exist_ok=True)
     log = RerunLog(out / cfg.rrd, app_id="lavaman_bc_franka_kitchen")
-    log_step, runs = 0, []
+    trial, runs, recorded = 0, [], []
     try:
         for bname, m in backbones.items():
             feats, evaluators = {}, {}
             for task in cfg.tasks:
                 for view in cfg.views:
                     for seed in cfg.seeds:
-                        run, log_step = run_one(cfg, bname, m, task, view, int(seed), store, feats, evaluators,
-                                                log, log_step, runs_dir)
+                        run, trial, episodes = run_one(cfg, bname, m, task, view, int(seed), store, feats, evaluators,
+                                                       log, trial, runs_dir)
                         runs.append(run)
+                        recorded += episodes
                         print(f"[{bname}] {task} {view} seed {seed}: success per eval "
                               f"{[round(e['success'], 1) for e in run['evals']]}", flush=True)
             for ev in evaluators.values():
                 ev.close()
     finally:
+        log.send(kitchen_blueprint(recorded, titles=TABLE_COLUMNS))
         log.close()
     summary = summarise_runs(runs)
     table = kitchen_table(summary)

@@ -9,18 +9,16 @@ Writes ``out/results.json`` ({method: {task: {score, success_rate, n_episodes}, 
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import hydra
 import torch
 from omegaconf import DictConfig
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_json  # noqa: E402
-from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, select_checkpoint  # noqa: E402
-from lavaman_rl.train.affordance import list_checkpoints  # noqa: E402
+from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_json
+from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, select_checkpoint
+from lavaman_rl.train.affordance import list_checkpoints
 
 
 def resolve(path: str, tasks: list[str], n_val: int, method: str, mode: str) -> Path:

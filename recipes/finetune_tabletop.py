@@ -15,19 +15,17 @@ Writes ``out/checkpoints/step_*`` (safetensors), ``out/metrics.jsonl``, ``out/va
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl.data.collect import collect_oracle_demos  # noqa: E402
-from lavaman_rl.evaluate.tables import markdown_tables  # noqa: E402
-from lavaman_rl.evaluate.tabletop import finetune_and_evaluate  # noqa: E402
-from lavaman_rl.train.affordance import FinetuneConfig  # noqa: E402
+from lavaman_rl.data.collect import collect_oracle_demos
+from lavaman_rl.evaluate.tables import markdown_tables
+from lavaman_rl.evaluate.tabletop import finetune_and_evaluate
+from lavaman_rl.train.affordance import FinetuneConfig
 
 
 def demo_stores(tasks: list[str], root: Path, n: int, mode: str) -> list:

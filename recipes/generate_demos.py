@@ -18,7 +18,6 @@ import itertools
 import json
 import multiprocessing as mp
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -27,12 +26,11 @@ import torch
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.atomic import atomic_write_text  # noqa: E402
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed  # noqa: E402
-from lavaman_rl.data.demos import DemoStore  # noqa: E402
+from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed
+from lavaman_rl.data.demos import DemoStore
 
 _ENV = None
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -23,13 +22,12 @@ import hydra
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.atomic import atomic_write_text  # noqa: E402
-from lavaman_rl.data.demos import DemoStore  # noqa: E402
-from lavaman_rl.data.pairs import PairWriter  # noqa: E402
-from lavaman_rl.envs.maniskill import ManiSkillEnv  # noqa: E402
+from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.data.pairs import PairWriter
+from lavaman_rl.envs.maniskill import ManiSkillEnv
 
 
 def generate(cfg: DictConfig) -> dict:

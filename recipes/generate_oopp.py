@@ -22,7 +22,6 @@ import json
 import multiprocessing as mp
 import os
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -31,13 +30,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.atomic import atomic_write_text  # noqa: E402
-from lavaman_rl.data.collect import FIRST_SEED, SUCCESS_THRESHOLD, first_seed  # noqa: E402
-from lavaman_rl.data.demos import DemoStore  # noqa: E402
-from lavaman_rl.data.pairs import PairWriter, instructions_of  # noqa: E402
+from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.data.collect import FIRST_SEED, SUCCESS_THRESHOLD, first_seed
+from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.data.pairs import PairWriter, instructions_of
 
 
 def run_episode(env, seed: int):

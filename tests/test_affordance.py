@@ -192,7 +192,7 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
 
     logged = entities(tmp_path / "eval.rrd")
     for e in ("image", "instruction", "pick_heatmap", "place_heatmap", "goal_pred", "image/actions",
-              "world/actions", "world/points", "reward", "success", "episode_reward"):
+              "world/actions", "world/points", "reward", "success", "episode_reward", "episode_success"):
         assert f"/lavaman/{e}" in logged, e
     # resume: a finished run trains no further and reuses its results
     again = finetune_and_evaluate("lavaman", ["put-block-in-bowl"], [store], tmp_path / "run", cfg,

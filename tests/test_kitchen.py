@@ -111,14 +111,16 @@ def test_bc_run_with_evaluation(tmp_path, tiny):
     ev = KitchenEvaluator(tiny, "slide_door", "left_cap", horizon=4)
     log = RerunLog(tmp_path / "eval.rrd")
     rows = train_bc(policy, data, BCConfig(steps=6, batch_size=8, eval_every=6),
-                    evaluate=lambda p, s: {k: v for k, v in ev.evaluate(p, 1, log=log, record=1).items() if k != "log_step"},
+                    evaluate=lambda p, s: {k: v for k, v in ev.evaluate(p, 1, log=log, record=1).items()
+                                           if k not in ("trial", "recorded")},
                     metrics_path=tmp_path / "m.jsonl")
     log.close()
     ev.close()
     assert len(rows) == 1 and rows[0]["step"] == 6 and 0.0 <= rows[0]["success"] <= 100.0
     assert json.loads((tmp_path / "m.jsonl").read_text().splitlines()[0])["step"] == 6
     ents = entities(tmp_path / "eval.rrd")
-    assert {"/eval/ep0/left_cap", "/eval/ep0/right_cap", "/eval/ep0/action/8", "/eval/ep0/success"} <= ents
+    assert {"/eval/ep0/left_cap", "/eval/ep0/right_cap", "/eval/ep0/action/8", "/eval/ep0/success",
+            "/eval/ep0/instruction"} <= ents
 
     summary = summarise_runs([{"backbone": "b", "task": "slide_door", "view": "left_cap", "seed": 0,
                                "evals": [{"step": 1, "success": 40.0}, {"step": 2, "success": 20.0}]}])

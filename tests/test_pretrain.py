@@ -89,6 +89,9 @@ def test_run_outputs_and_rerun(full_run):
     curve = scalars(run / "pretrain.rrd", "/loss/train")
     assert [s for s, _ in curve] == list(range(1, 7))
     assert curve[0][1] == pytest.approx(losses(run)[1], rel=1e-6)
+    for pred in ("model", "copy_start", "shuffled_instruction"):  # the final pretext metrics, as scalars
+        got = scalars(run / "pretrain.rrd", f"/pretext/changed_mse/{pred}")
+        assert got == [(6, pytest.approx(summary["pretext"][f"changed_{pred}_mse"]))]
 
 
 def test_resume_reproduces_losses(pairs, full_run, tmp_path):

@@ -40,6 +40,7 @@ from torch.utils.data import Dataset, Sampler
 from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
 from lavaman_rl.images import resize_uint8
+from lavaman_rl.text import plain_texts
 
 SOURCE = "source"
 HAS_PICK = "has_pick"
@@ -377,9 +378,8 @@ def collate_pairs(items: list[TensorDict] | TensorDict) -> TensorDict:
 
 
 def instructions_of(batch: TensorDict) -> list[str]:
-    """Instruction strings of a batch as a plain list."""
-    v = batch.get(keys.INSTRUCTION)
-    return list(v.tolist()) if hasattr(v, "tolist") else list(v)
+    """Instruction strings of a batch ``[B]`` as a plain ``list[str]`` of length B."""
+    return plain_texts(batch.get(keys.INSTRUCTION))
 
 
 class MixtureSampler(Sampler[int]):

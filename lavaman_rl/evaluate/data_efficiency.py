@@ -48,8 +48,9 @@ def cell_dir(root: str | os.PathLike, n_demos: int, backbone: str, task: str) ->
 
 def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n_val: int, n_test: int,
              n_train_scenes: int, mode: str | None, threads: int = 1, progress: bool = False) -> dict:
-    """Fine-tune and evaluate one cell (resuming), then score the chosen checkpoint on the first
-    ``min(n_demos, n_train_scenes)`` training scenes (``train_scenes.json``). Returns ``read_cell``."""
+    """Fine-tune and evaluate one cell (resuming), then score the chosen checkpoint on the scenes of its
+    first ``min(n_demos, n_train_scenes)`` demonstrations (their seeds; ``train_scenes.json``).
+    Returns ``read_cell``."""
     import torch
 
     from lavaman_rl.data.demos import DemoStore
@@ -71,11 +72,12 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     n_train = min(cell.n_demos, n_train_scenes)
     path = out / "train_scenes.json"
     old = read_json(path, "training-scene results") if path.is_file() else {}
-    if n_train > 0 and (old.get("checkpoint") != res["checkpoint"]
+    if n_train > 0 and (old.get("checkpoint") != res["checkpoint"] or "seeds" not in old
                         or old.get(cell.task, {}).get("n_episodes") != n_train):
+        seeds = [int(store.metas()[i]["seed"]) for i in range(n_train)]
         ts = evaluate_checkpoint(out / "checkpoints" / res["checkpoint"], [cell.task], "train", n_train,
-                                 mode=mode, method=f"{cell.backbone}:train", progress=progress)
-        ts["checkpoint"] = res["checkpoint"]
+                                 mode=mode, method=f"{cell.backbone}:train", progress=progress, seeds=seeds)
+        ts["checkpoint"], ts["seeds"] = res["checkpoint"], seeds
         write_json(ts, path)
     return read_cell(root, cell.n_demos, cell.backbone, cell.task)
 
@@ -114,7 +116,7 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
         "val_score": val.get(ckpt, {}).get("average", {}).get("score"),
         "n_val": val.get(ckpt, {}).get(task, {}).get("n_episodes"),
         "final_loss": metrics[-1]["loss"] if metrics else None,
-        "train_scenes_score": ts.get(task, {}).get("score") if ts.get("checkpoint") == ckpt else None,
+        "train_scenes_score": ts.get(task, {}).get("score") if ts.get("checkpoint") == ckpt and "seeds" in ts else None,
         "episode_scores": scores,
     }
 

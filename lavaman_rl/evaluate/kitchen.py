@@ -4,7 +4,11 @@
 runs ``evaluate(policy, episodes, seed)``: episode ``i`` is seeded with ``seed + i`` and runs until
 success or the task's horizon (``env.rollout(..., break_when_any_done=True)``); the result is the
 success rate in percent. Recorded episodes render the other camera as well and are logged to a
-:class:`~lavaman_rl.viz.rerun_log.RerunLog` (both views, the 9 action components, success).
+:class:`~lavaman_rl.viz.rerun_log.RerunLog` (:func:`log_rollout`: both cameras, the 9 action components,
+success, the instruction) under ``<log_prefix>/ep<k>``, on the timelines ``step`` (the step within the
+episode, so that episodes line up) and ``trial`` (the recording's episode count);
+``recipes/bc_franka_kitchen.py`` names them ``<backbone>/<task>/seed<s>/ep<k>`` and lays them out with
+:func:`~lavaman_rl.viz.blueprints.kitchen_blueprint`.
 """
 
 from __future__ import annotations
@@ -22,17 +26,28 @@ __all__ = ["KitchenEvaluator", "PAPER_TABLE_3B", "TABLE_COLUMNS", "kitchen_table
            "summarise_runs"]
 
 
-def log_rollout(log, td, prefix: str, step0: int, views: tuple[str, ...]) -> int:
-    """Logs a rollout ``td`` ``[T]`` under ``prefix`` from timeline step ``step0``; returns the next step."""
-    T = td.batch_size[0]
-    for t in range(T):
-        log.step(step0 + t)
+def log_rollout(log, td, path: str, trial: int, views: tuple[str, ...], name: str | None = None) -> None:
+    """Logs a rollout ``td`` ``[T]`` under ``path`` at ``trial``: per step ``t`` (timeline ``step``) the
+    images ``{path}/<view>``, the actions ``{path}/action/<j>`` and ``{path}/success``; at step 0 the
+    instruction ``{path}/instruction``. ``name`` labels the success series (default ``path``)."""
+    import rerun as rr
+
+    from lavaman_rl.viz.blueprints import TRIAL
+
+    log.time(TRIAL, trial)
+    log.step(0)
+    log.text(f"{path}/instruction", td.get(keys.INSTRUCTION))  # plain text of the rollout's NonTensorData
+    log.static(f"{path}/success", rr.SeriesLines(names=name or path))
+    actions = td.get(keys.ACTION)
+    for j in range(actions.shape[-1]):
+        log.static(f"{path}/action/{j}", rr.SeriesLines(names=f"action {j}"))
+    for t in range(td.batch_size[0]):
+        log.step(t)
         for v in views:
-            log.image(f"{prefix}/{v}", td.get(image_key(v, views))[t])
-        for j, a in enumerate(td.get(keys.ACTION)[t].tolist()):
-            log.scalar(f"{prefix}/action/{j}", a)
-        log.scalar(f"{prefix}/success", float(td.get(("next", keys.SUCCESS))[t].item()))
-    return step0 + T
+            log.image(f"{path}/{v}", td.get(image_key(v, views))[t])
+        for j, a in enumerate(actions[t].tolist()):
+            log.scalar(f"{path}/action/{j}", a)
+        log.scalar(f"{path}/success", float(td.get(("next", keys.SUCCESS))[t].item()))
 
 
 class KitchenEvaluator:
@@ -68,20 +83,29 @@ class KitchenEvaluator:
         return bool(td.get(("next", keys.SUCCESS)).any()), td
 
     def evaluate(self, policy: TensorDictModule, episodes: int, seed: int = 0, log=None,
-                 log_prefix: str = "eval", log_step: int = 0, record: int = 0) -> dict:
-        """Success rate (%) over ``episodes``; the first ``record`` episodes go to ``log``."""
+                 log_prefix: str = "eval", trial: int = 0, record: int = 0, first_episode: int = 0,
+                 log_name: str | None = None) -> dict:
+        """Success rate (%) over ``episodes``; the first ``record`` episodes go to ``log`` as
+        ``{log_prefix}/ep<first_episode + i>`` at trials ``trial, trial + 1, ...``, their success series
+        named ``"{log_name}, ep<k>"``. Returns ``{success, episodes, trial: the next trial, recorded:
+        [(path, name)]}``."""
         was_training = policy.training
         policy.eval()
-        succ = []
+        succ, recorded = [], []
         for i in range(episodes):
             rec = log is not None and i < record
             ok, td = self.episode(policy, seed + i, record=rec)
             succ.append(ok)
             if rec:
-                views = self._rec_env.base_env.views
-                log_step = log_rollout(log, td, f"{log_prefix}/ep{i}", log_step, views)
+                k = first_episode + i
+                path = f"{log_prefix}/ep{k}"
+                name = f"{log_name}, ep{k}" if log_name else path
+                log_rollout(log, td, path, trial, self._rec_env.base_env.views, name)
+                recorded.append((path, name))
+                trial += 1
         policy.train(was_training)
-        return {"success": 100.0 * sum(succ) / max(1, len(succ)), "episodes": len(succ), "log_step": log_step}
+        return {"success": 100.0 * sum(succ) / max(1, len(succ)), "episodes": len(succ), "trial": trial,
+                "recorded": recorded}
 
     def close(self) -> None:
         for env in (self.env, self._rec_env):

@@ -26,7 +26,11 @@ source when the set has several.
 
 Writes ``results.json``, ``grid.png`` (start | masked goal | prediction, with the visible goal patches
 shown as given | truth | predicted change, true changed patches outlined; ``grid_rows`` pairs spread
-evenly over the set) and ``pretext.rrd`` (the same rows in Rerun).
+evenly over the set) and ``pretext.rrd`` (Rerun viewer 0.23.x; everything at ``step`` 0, in the layout
+of :func:`~lavaman_rl.viz.blueprints.pairs_blueprint`): the same rows as ``pairs/<i>/{start,
+goal_masked, goal_pred, goal_true, change_pred, instruction}`` and the metrics as scalars
+``pretext/{mse, changed_mse, loc}/<prediction>`` and ``pretext/loc/chance``, one plot per family with
+the baselines beside the model (:func:`log_metrics`).
 
 CLI::
 
@@ -249,14 +253,27 @@ def _grid_png(rows, patch: int, path: Path) -> None:
     plt.close(fig)
 
 
+def log_metrics(log, res: dict, prefix: str = "pretext") -> None:
+    """The metrics of ``res`` as scalars at ``log``'s current step: ``{prefix}/mse/<prediction>``
+    (``<prediction>_mse``), ``{prefix}/changed_mse/<prediction>``, ``{prefix}/loc/<prediction>`` and
+    ``{prefix}/loc/chance``, for every prediction of ``PREDICTIONS``."""
+    for name in PREDICTIONS:
+        log.scalar(f"{prefix}/mse/{name}", res[f"{name}_mse"])
+        log.scalar(f"{prefix}/changed_mse/{name}", res[f"changed_{name}_mse"])
+        log.scalar(f"{prefix}/loc/{name}", res[f"loc_{name}"])
+    log.scalar(f"{prefix}/loc/chance", res["loc_chance"])
+
+
 def _grid_rerun(rows, patch: int, path: Path, res: dict) -> None:
-    """The grid rows as Rerun entities ``pairs/<i>/{start,goal_masked,goal_pred,goal_true,change_pred}``
-    on a ``pair`` timeline, plus the metrics as text."""
+    """The grid rows as entities ``pairs/<i>/{start,goal_masked,goal_pred,goal_true,change_pred,instruction}``
+    and the metrics (:func:`log_metrics`), all at step 0, with the layout of ``pairs_blueprint``."""
+    from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series
     from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 
     with RerunLog(path, app_id="lavaman_pretext") as log:
+        log.send(pairs_blueprint(len(rows), training=False), pairs_series(training=False))
+        log.step(0)
         for i, (start, goal, mask, pred, changed, text) in enumerate(rows):
-            log.step(i)
             log.image(f"pairs/{i}/start", start)
             log.image(f"pairs/{i}/goal_masked", masked_image(goal, mask, patch))
             log.image(f"pairs/{i}/goal_pred", pred)
@@ -264,8 +281,7 @@ def _grid_rerun(rows, patch: int, path: Path, res: dict) -> None:
             change = (predicted_change(start, pred) * 2).clamp(0, 1).mul(255).to(torch.uint8)
             log.image(f"pairs/{i}/change_pred", change.expand(3, -1, -1))
             log.text(f"pairs/{i}/instruction", text)
-        lines = [f"{k}: {res[k]:.5f}" for k in res if k.endswith("_mse") or k.startswith("loc_")]
-        log.text("metrics", "\n".join(lines))
+        log_metrics(log, res)
 
 
 # ---------------------------------------------------------------------------------------------

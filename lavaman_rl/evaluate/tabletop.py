@@ -3,7 +3,8 @@
 For each task, ``n_episodes`` episodes on the split's seeds (val for choosing a checkpoint, test for
 the reported number), each running until the env reports done or the task's ``max_steps``; an
 episode's total reward is its partial-credit score, the task score is the mean × 100 and the success
-rate the fraction of episodes whose total reward exceeds 0.99. Every step can be streamed to Rerun.
+rate the fraction of episodes whose total reward exceeds 0.99. Every step, and each episode's final
+observation and totals, can be streamed to Rerun (:class:`~lavaman_rl.viz.rerun_tabletop.TabletopRecorder`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,9 @@ from lavaman_rl import keys
 from lavaman_rl.data.collect import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.evaluate.agent import AffordancePolicy, pixels_to_xyz
 from lavaman_rl.evaluate.tables import bootstrap_interval, summarise, write_json
+from lavaman_rl.text import plain_text
+
+MAX_UNBUILDABLE = 20  # seeds beyond 2 n tried before an evaluation gives up
 
 __all__ = ["split_seeds", "run_episode", "evaluate_policy", "select_checkpoint", "evaluate_checkpoint"]
 
@@ -50,18 +54,19 @@ def _scalar(td: TensorDictBase, key, default=0.0) -> float:
 
 def run_episode(env, policy: AffordancePolicy, seed: int, recorder=None, method: str = "policy",
                 task: str = "", max_steps: int | None = None) -> dict:
-    """Roll out one episode from ``seed``; returns ``{seed, total_reward, success, steps}``."""
+    """Roll out one episode from ``seed``; returns ``{seed, total_reward, success, steps}``. With a
+    ``recorder``, every step and then the final observation (``next`` of the last step) with the totals."""
     from torchrl.envs.utils import step_mdp
 
     env.set_seed(seed)
     td = env.reset()
     max_steps = max_steps or _max_steps(env, task)
-    instruction = str(td.get(keys.INSTRUCTION))
     if recorder is not None:
-        recorder.start_episode(method, task, seed, instruction)
+        recorder.start_episode(method, task, seed, plain_text(td.get(keys.INSTRUCTION)))
     total, steps, success = 0.0, 0, False
+    nxt = td
     for _ in range(max_steps):
-        instruction = str(td.get(keys.INSTRUCTION))
+        instruction = plain_text(td.get(keys.INSTRUCTION))
         td = policy(td)
         td = env.step(td)
         nxt = td.get("next")
@@ -91,7 +96,7 @@ def run_episode(env, policy: AffordancePolicy, seed: int, recorder=None, method:
             break
         td = step_mdp(td)
     if recorder is not None:
-        recorder.end_episode(total, success)
+        recorder.end_episode(total, success, nxt.get(keys.OBS_IMAGE), nxt.get(keys.OBS_HEIGHT, None), _grid_xyz)
     return {"seed": seed, "total_reward": total, "success": success, "steps": steps}
 
 
@@ -102,20 +107,37 @@ def _grid_xyz(rows: torch.Tensor, cols: torch.Tensor, height: torch.Tensor):
 
 def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "test", n_episodes: int = 100,
                     mode: str | None = None, recorder=None, method: str = "policy", progress: bool = True,
-                    episodes_path: str | os.PathLike | None = None) -> dict:
+                    episodes_path: str | os.PathLike | None = None, seeds: list[int] | None = None) -> dict:
     """Evaluate on ``n_episodes`` seeds of ``split`` per task → results dict (see ``tables.summarise``),
     with ``seconds`` and ``score_interval`` (95 % bootstrap interval of the score over the episodes,
     ``tables.bootstrap_interval``) per task; per-episode rows are appended to ``episodes_path`` (JSON
-    lines) if given."""
-    rewards, successes, seconds = {}, {}, {}
+    lines) if given. The episodes are the split's first ``n_episodes`` seeds (in CLIPort's order) whose
+    scene builds: a seed whose random layout leaves no free pose for an object (``SceneBuildError``,
+    e.g. 4 of the first 50 val seeds of packing-boxes-pairs) is skipped for the next one and listed
+    under ``unbuildable_seeds``. ``seeds`` replaces the split's seeds (e.g. the seeds of the training
+    demonstrations, to score a policy on its own training scenes)."""
+    from lavaman_rl.envs.tabletop import SceneBuildError
+
+    rewards, successes, seconds, unbuildable = {}, {}, {}, {}
     for task in tasks:
         env = _make_env(task, split, mode)
         t0 = time.time()
-        rows = []
-        for seed in tqdm(split_seeds(split, n_episodes), desc=f"eval {method} {task} [{split}]",
-                         disable=not progress, dynamic_ncols=True):
-            rows.append(run_episode(env, policy, seed, recorder, method, task))
+        rows, unbuildable[task] = [], []
+        bar = tqdm(total=n_episodes, desc=f"eval {method} {task} [{split}]", disable=not progress, dynamic_ncols=True)
+        for seed in (seeds if seeds is not None else split_seeds(split, 2 * n_episodes + MAX_UNBUILDABLE)):
+            if len(rows) == n_episodes:
+                break
+            try:
+                rows.append(run_episode(env, policy, seed, recorder, method, task))
+            except SceneBuildError:
+                unbuildable[task].append(seed)
+                continue
+            bar.update()
+        bar.close()
         env.close()
+        if len(rows) < n_episodes:
+            raise RuntimeError(f"task {task!r} [{split}]: only {len(rows)} of the first {len(rows) + len(unbuildable[task])} "
+                               f"seeds build a scene; {n_episodes} episodes were asked for")
         seconds[task] = time.time() - t0
         rewards[task] = [r["total_reward"] for r in rows]
         successes[task] = [r["success"] for r in rows]
@@ -127,6 +149,8 @@ def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "te
     for task in tasks:
         res[task]["seconds"] = seconds[task]
         res[task]["score_interval"] = list(bootstrap_interval([100.0 * r for r in rewards[task]]))
+        if unbuildable[task]:
+            res[task]["unbuildable_seeds"] = unbuildable[task]
     return res
 
 

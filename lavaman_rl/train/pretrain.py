@@ -10,8 +10,12 @@ from the start image and the instruction, on a :class:`~lavaman_rl.data.pairs.Pa
 - checkpoints every ``ckpt_every`` steps (weights + optimiser/scheduler/step/RNG); a run restarted in
   the same ``out_dir`` resumes and reproduces the uninterrupted run's losses (the data order is a
   function of (seed, epoch) and the position in the epoch is restored);
-- ``metrics.jsonl``, tqdm, a Rerun recording (start / masked goal / predicted / true goal,
-  instruction, losses on a ``step`` timeline) and a final pretext evaluation.
+- ``metrics.jsonl``, tqdm, a Rerun recording (viewer 0.23.x, layout
+  :func:`~lavaman_rl.viz.blueprints.pairs_blueprint`) on a ``step`` timeline: ``loss/train``,
+  ``loss/heldout``, ``lr``, ``heldout/changed_mse/{model,copy_start}``, for a few held-out pairs
+  ``pairs/<i>/{start, goal_masked, goal_pred, goal_true, change_pred, instruction}``, and at the last
+  step the final pretext evaluation's metrics as scalars ``pretext/{mse,changed_mse,loc}/<prediction>``
+  (:func:`lavaman_rl.evaluate.pretext.log_metrics`).
 
 Run directory::
 
@@ -342,12 +346,14 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     rr_log = None
     viz_batch = None
     if d.main:
+        from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series
         from lavaman_rl.viz.rerun_log import RerunLog
 
         name = "pretrain.rrd" if step == 0 else f"pretrain_resume_{step:08d}.rrd"
         rr_log = RerunLog(out / name, app_id="lavaman_pretrain", recording_id=run_meta["recording_id"])
         viz_src = val_ds if len(val_ds) else train_ds
         viz_batch = collate_pairs([viz_src[i] for i in range(min(4, len(viz_src)))])
+        rr_log.send(pairs_blueprint(viz_batch.batch_size[0], training=True), pairs_series(training=True))
 
     stop = min(cfg.total_steps, cfg.stop_after if cfg.stop_after is not None else cfg.total_steps)
     metrics_f = open(out / "metrics.jsonl", "a") if d.main else None
@@ -413,7 +419,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
             save_lavaman(model, out / "model")
             _plot_losses(out / "metrics.jsonl", out / "loss.png")
             if cfg.final_eval and len(val_ds):
-                from lavaman_rl.evaluate.pretext import evaluate_pretext
+                from lavaman_rl.evaluate.pretext import evaluate_pretext, log_metrics
 
                 model.eval()
                 summary["pretext"] = evaluate_pretext(model, val_ds, out / "pretext", batch_size=cfg.batch_size,
@@ -422,8 +428,8 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                     summary[f"pretext_{name}"] = evaluate_pretext(
                         model, PairDataset(root, image_size=cfg.image_size), out / "pretext" / name,
                         batch_size=cfg.batch_size, seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
-                for k in ("model_mse", "copy_start_mse", "shuffled_instruction_mse"):
-                    rr_log.text(f"pretext/{k}", f"{summary['pretext'][k]:.5f}")
+                rr_log.step(step)
+                log_metrics(rr_log, summary["pretext"])
         losses = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines() if l.strip()]
         tr = [r["loss"] for r in losses if "loss" in r]
         if tr:

@@ -1,12 +1,14 @@
-"""Small Rerun helpers (rerun-sdk 0.23): a file-backed logger on a ``step`` timeline and readers.
+"""Small Rerun helpers (rerun-sdk 0.23; files open in the Rerun viewer 0.23.x): a file-backed logger on
+a ``step`` timeline and readers.
 
 Usage::
 
     log = RerunLog("run/pretrain.rrd", app_id="lavaman_pretrain")
+    log.send(pairs_blueprint(4, training=True), pairs_series(training=True))  # lavaman_rl.viz.blueprints
     log.step(10)
     log.scalar("loss/train", 0.42)
     log.image("pairs/start", img_chw_uint8)      # JPEG-compressed
-    log.text("pairs/instruction", "put the red block in the bowl")
+    log.text("pairs/instruction", td.get(keys.INSTRUCTION))  # plain text, also from a NonTensorData
     log.close()
 
     entities(path)                 # {"/loss/train", "/pairs/start", ...}
@@ -23,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from lavaman_rl.text import plain_text
 
 STEP = "step"
 
@@ -66,6 +70,20 @@ class RerunLog:
     def step(self, i: int) -> None:
         self.rec.set_time(STEP, sequence=int(i))
 
+    def time(self, timeline: str, i: int) -> None:
+        """Set another sequence timeline (kept for the following calls, like ``step``)."""
+        self.rec.set_time(timeline, sequence=int(i))
+
+    def send(self, blueprint, series: dict | None = None) -> None:
+        """Send the recording's layout and its series styles (:func:`lavaman_rl.viz.blueprints.send`)."""
+        from lavaman_rl.viz.blueprints import send
+
+        send(self.rec, blueprint, series)
+
+    def static(self, entity: str, archetype) -> None:
+        """Log ``archetype`` (e.g. a series style) at ``entity`` for all times."""
+        self.rec.log(entity, archetype, static=True)
+
     def scalar(self, entity: str, value: float) -> None:
         self.rec.log(entity, self._rr.Scalars(float(value)))
 
@@ -73,8 +91,9 @@ class RerunLog:
         im = self._rr.Image(_hwc(img))
         self.rec.log(entity, im.compress(jpeg_quality=self.jpeg_quality) if jpeg else im)
 
-    def text(self, entity: str, text: str) -> None:
-        self.rec.log(entity, self._rr.TextDocument(str(text)))
+    def text(self, entity: str, text) -> None:
+        """``text``: a string or a TensorDict's text value (:func:`lavaman_rl.text.plain_text`)."""
+        self.rec.log(entity, self._rr.TextDocument(plain_text(text)))
 
     def close(self) -> None:
         self.rec.flush(blocking=True)

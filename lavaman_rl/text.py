@@ -1,0 +1,42 @@
+"""Plain strings out of the values a TensorDict holds for text (instructions).
+
+``td.get(keys.INSTRUCTION)`` returns a ``NonTensorData`` (one string, any batch size), a
+``NonTensorStack`` (one string per batch element, possibly nested) or, for TensorDicts built by hand, a
+``str`` or a list; ``str()`` of the tensordict types is their repr (``NonTensorData(data=...,
+batch_size=...)``), which must never reach a log or a model. ``plain_texts`` flattens any of them to a
+``list[str]`` (row-major over the batch), ``plain_text`` takes the one string of a 0-d or one-element
+value::
+
+    plain_text(td.get(keys.INSTRUCTION))      # "put the red block in the bowl"
+    plain_texts(batch.get(keys.INSTRUCTION))  # ["put ...", "pack ...", ...], one per batch element
+"""
+
+from __future__ import annotations
+
+from tensordict import NonTensorData, NonTensorStack
+
+__all__ = ["plain_text", "plain_texts"]
+
+
+def plain_texts(value) -> list[str]:
+    """Every string in ``value`` (``str``, ``NonTensorData``, ``NonTensorStack``, list or tuple, nested
+    any depth) as a flat ``list[str]``; ``TypeError`` names the first element that is not text."""
+    if isinstance(value, str):
+        return [str(value)]
+    if isinstance(value, NonTensorData):
+        return plain_texts(value.data if value.batch_size == () else value.tolist())
+    if isinstance(value, NonTensorStack):
+        return plain_texts(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [s for v in value for s in plain_texts(v)]
+    raise TypeError(f"expected text (str, NonTensorData, NonTensorStack or a list of str), got {type(value).__name__}: "
+                    f"{value!r:.80}")
+
+
+def plain_text(value) -> str:
+    """The one string of a 0-d or one-element ``value`` (see :func:`plain_texts`); a ``NonTensorData``
+    broadcast over a batch holds one string too. ``ValueError`` when it holds several different ones."""
+    texts = plain_texts(value)
+    if len(set(texts)) != 1:
+        raise ValueError(f"expected one string, got {len(texts)}: {texts[:4]!r}")
+    return texts[0]
