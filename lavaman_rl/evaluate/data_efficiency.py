@@ -240,6 +240,7 @@ def plot(res: dict, path: str | os.PathLike) -> None:
     tasks = res["tasks"]
     panels = tasks + ["average"]
     backbones = list(dict.fromkeys(c["backbone"] for c in res["cells"]))
+    ns = sorted({c["n_demos"] for c in res["cells"]})
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.2), sharey=True, squeeze=False)
     for ax, name in zip(axes[0], panels):
         for j, b in enumerate(backbones):
@@ -255,6 +256,9 @@ def plot(res: dict, path: str | os.PathLike) -> None:
             hi = np.array([p[1]["score_interval"][1] for p in pts]) - y
             ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=b)
         ax.set_xscale("log")
+        ax.set_xlim(min(ns) / 1.6, max(ns) * 1.6)
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.minorticks_off()
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("demonstrations")
         ax.set_ylim(0, 100)
