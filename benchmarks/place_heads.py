@@ -27,16 +27,10 @@ import torch
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.agent import AffordancePolicy
 from lavaman_rl.evaluate.tables import bootstrap_interval, task_names
-from lavaman_rl.evaluate.tabletop import run_episode
+from lavaman_rl.evaluate.tabletop import run_episode, split_episode_scores
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl import keys
 from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss, read_metrics
-
-
-def episode_scores(run: Path, task: str) -> list[float]:
-    """Test-episode totals × 100 of ``task`` from ``run/episodes.jsonl``."""
-    rows = [json.loads(ln) for ln in (run / "episodes.jsonl").read_text().splitlines() if ln.strip()]
-    return [100.0 * r["total_reward"] for r in rows if r["task"] == task and r["split"] == "test"]
 
 
 def training_scenes(policy: AffordancePolicy, task: str, seeds: list[int], mode: str) -> tuple[float, float]:
@@ -110,7 +104,7 @@ def main() -> None:
         tail = [m["loss"] for m in metrics if m["step"] > last["step"] - 50]
         policy = AffordancePolicy(load_affordance(run / "checkpoints" / res["checkpoint"]))
         for task in task_names(res):
-            scores = episode_scores(run, task)
+            scores = split_episode_scores(run, task)
             lo, hi = bootstrap_interval(scores)
             store = DemoStore(Path(args.demos) / task)
             seeds = sorted(store.seeds())  # the recipe trains on every stored episode

@@ -34,8 +34,8 @@ from omegaconf import DictConfig, OmegaConf
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.data.importers import pairs_from_demos
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.evaluate.tables import average_interval, difference_interval, markdown_tables, plot_results, write_json
-from lavaman_rl.evaluate.tabletop import finetune_and_evaluate
+from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json
+from lavaman_rl.evaluate.tabletop import finetune_and_evaluate, split_episode_scores
 from lavaman_rl.train.affordance import FinetuneConfig, read_metrics
 from lavaman_rl.train.pretrain import PretrainConfig, pretrain
 
@@ -96,21 +96,9 @@ def stage_pretrain(cfg: DictConfig, pairs: Path, run: Path) -> Path:
     return model
 
 
-def episode_scores(run_dir: Path, tasks: list[str]) -> dict[str, list[float]]:
-    """Test-episode totals × 100 per task from ``run_dir/episodes.jsonl``."""
-    rows = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
-    return {t: [100.0 * r["total_reward"] for r in rows if r["task"] == t and r["split"] == "test"] for t in tasks}
-
-
 def lift_over(mine: dict[str, list[float]], base: dict[str, list[float]]) -> dict:
-    """Per task and on the average: ``{delta, delta_interval}`` of ``mine`` minus ``base`` (independent
-    test episodes, 95 % bootstrap interval of the difference)."""
-    out = {}
-    for name, tasks in [(t, [t]) for t in mine] + [("average", list(mine))]:
-        a, b = [mine[t] for t in tasks], [base[t] for t in tasks]
-        delta = sum(sum(x) / len(x) for x in a) / len(a) - sum(sum(x) / len(x) for x in b) / len(b)
-        out[name] = {"delta": delta, "delta_interval": list(difference_interval(a, b))}
-    return out
+    """Per task and on the average: ``tables.lift`` of ``mine`` over ``base`` ({task: episode scores})."""
+    return {**{t: lift([mine[t]], [base[t]]) for t in mine}, "average": lift(list(mine.values()), list(base.values()))}
 
 
 def run(cfg: DictConfig) -> dict:
@@ -151,7 +139,7 @@ def run(cfg: DictConfig) -> dict:
             mode=cfg.mode, rrd_path=out / f"rollouts_{m}.rrd", max_episodes=int(cfg.n_demos),
         )
         times[f"finetune+eval {m}"] = time.time() - t
-        scores[m] = episode_scores(out / "finetune" / m, tasks)
+        scores[m] = {t: split_episode_scores(out / "finetune" / m, t) for t in tasks}
         res["average"]["score_interval"] = list(average_interval(list(scores[m].values())))
         results[LABELS[m]] = res
         curves[LABELS[m]] = [(r["step"], r["loss"]) for r in read_metrics(out / "finetune" / m)]

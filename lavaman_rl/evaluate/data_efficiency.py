@@ -15,7 +15,6 @@ lift of every backbone over ``scratch`` with an interval of the difference.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -23,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from lavaman_rl.atomic import atomic_write, atomic_write_text, read_json
-from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, difference_interval, write_json
+from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json
+from lavaman_rl.evaluate.tabletop import split_episode_scores
 
 __all__ = ["Cell", "cell_dir", "run_cell", "read_cell", "aggregate", "check_targets", "markdown", "plot"]
 
@@ -82,11 +82,6 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     return read_cell(root, cell.n_demos, cell.backbone, cell.task)
 
 
-def _episode_scores(out: Path, task: str) -> list[float]:
-    rows = [json.loads(ln) for ln in (out / "episodes.jsonl").read_text().splitlines() if ln.strip()]
-    return [100.0 * r["total_reward"] for r in rows if r.get("task") == task and r.get("split", "test") == "test"]
-
-
 def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -> dict | None:
     """A finished cell's row (None when its ``results.json`` is missing):
     ``{n_demos, backbone, task, score, score_interval, success_rate, n_episodes, checkpoint,
@@ -101,11 +96,12 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
     t = res[task]
     val = read_json(out / "val.json", "val results") if (out / "val.json").is_file() else {}
     ckpt = res.get("checkpoint")
-    metrics = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines() if ln.strip()] \
-        if (out / "metrics.jsonl").is_file() else []
+    from lavaman_rl.train.affordance import read_metrics
+
+    metrics = read_metrics(out)
     ts_path = out / "train_scenes.json"
     ts = read_json(ts_path, "training-scene results") if ts_path.is_file() else {}
-    scores = _episode_scores(out, task)
+    scores = split_episode_scores(out, task)
     if len(scores) != t["n_episodes"]:
         raise ValueError(f"{out}/episodes.jsonl: {len(scores)} test episodes for {task}, results.json says "
                          f"{t['n_episodes']}")
@@ -129,7 +125,7 @@ def aggregate(rows: list[dict], tasks: list[str]) -> dict:
     ns = sorted({r["n_demos"] for r in rows})
     backbones = list(dict.fromkeys(r["backbone"] for r in rows))
     average: dict = {}
-    lift: dict = {}
+    lifts: dict = {}
     for n in ns:
         for b in backbones:
             cells = [by.get((n, b, t)) for t in tasks]
@@ -146,11 +142,10 @@ def aggregate(rows: list[dict], tasks: list[str]) -> dict:
                 base = [by.get((n, BASELINE, t)) for t in pair_tasks]
                 if not (all(mine) and all(base)):
                     continue
-                iv = difference_interval([c["episode_scores"] for c in mine], [c["episode_scores"] for c in base])
-                delta = float(np.mean([c["score"] for c in mine]) - np.mean([c["score"] for c in base]))
-                lift.setdefault(str(n), {}).setdefault(b, {})[name] = {"delta": delta, "delta_interval": list(iv)}
+                lifts.setdefault(str(n), {}).setdefault(b, {})[name] = lift(
+                    [c["episode_scores"] for c in mine], [c["episode_scores"] for c in base])
     cells = [{k: v for k, v in r.items() if k != "episode_scores"} for r in rows]
-    return {"tasks": tasks, "cells": cells, "average": average, "lift": lift}
+    return {"tasks": tasks, "cells": cells, "average": average, "lift": lifts}
 
 
 @dataclass
@@ -188,10 +183,6 @@ def check_targets(res: dict, pretrained: str = "pretrained", anchor_task: str = 
     return [asdict(t) for t in out]
 
 
-def _fmt(score: float, iv) -> str:
-    return f"{score:.1f} [{iv[0]:.1f}, {iv[1]:.1f}]"
-
-
 def markdown(res: dict) -> str:
     """Score tables (one per demo count: backbones × tasks + average, with 95 % intervals), the lift over
     scratch, a memorisation table (train-scene score, final loss, val score, checkpoint) and the targets."""
@@ -204,13 +195,13 @@ def markdown(res: dict) -> str:
         lines += [f"### {n} demonstration{'s' if n != 1 else ''} per task (test score, 95 % interval)", "",
                   "| backbone | " + " | ".join(tasks) + " | average |", "|---" * (len(tasks) + 2) + "|"]
         for b in backbones:
-            row = [(_fmt(c["score"], c["score_interval"]) + f" (n={c['n_episodes']})") if (c := cells.get((n, b, t)))
+            row = [(format_score(c["score"], c["score_interval"]) + f" (n={c['n_episodes']})") if (c := cells.get((n, b, t)))
                    else "—" for t in tasks]
             a = res["average"].get(str(n), {}).get(b)
-            row.append(_fmt(a["score"], a["score_interval"]) if a else "—")
+            row.append(format_score(a["score"], a["score_interval"]) if a else "—")
             lines.append(f"| {b} | " + " | ".join(row) + " |")
         for b, per in res["lift"].get(str(n), {}).items():
-            row = [_fmt(per[t]["delta"], per[t]["delta_interval"]) if t in per else "—" for t in tasks + ["average"]]
+            row = [format_score(per[t]["delta"], per[t]["delta_interval"]) if t in per else "—" for t in tasks + ["average"]]
             lines.append(f"| lift {b} − {BASELINE} | " + " | ".join(row) + " |")
         lines.append("")
     lines += ["### Memorisation and checkpoint choice", "",

@@ -21,6 +21,8 @@ __all__ = [
     "quantile_interval",
     "average_interval",
     "difference_interval",
+    "lift",
+    "format_score",
     "task_names",
     "validate_results",
     "markdown_tables",
@@ -131,6 +133,13 @@ def difference_interval(groups_a, groups_b, level: float = 0.95) -> tuple[float,
     return quantile_interval(mean_of_means_draws(groups_a, seed=1) - mean_of_means_draws(groups_b, seed=2), level)
 
 
+def lift(groups_a, groups_b) -> dict:
+    """``{delta, delta_interval}``: the average over tasks of ``groups_a`` (one list of episode scores
+    per task) minus that of ``groups_b``, with the 95 % interval of the difference."""
+    mean = lambda gs: sum(sum(g) / len(g) for g in gs) / len(gs)  # noqa: E731
+    return {"delta": mean(groups_a) - mean(groups_b), "delta_interval": list(difference_interval(groups_a, groups_b))}
+
+
 def validate_results(res: dict) -> None:
     """Raise ``ValueError`` naming the field when ``res`` does not follow the per-method schema."""
     if not isinstance(res, dict) or "average" not in res:
@@ -150,10 +159,13 @@ def validate_results(res: dict) -> None:
             raise ValueError(f"results[{task!r}]['n_episodes']: expected >= 1")
 
 
-def _score_cell(row: dict) -> str:
+def format_score(score: float, interval=None) -> str:
     """``48.3`` or, with an interval, ``48.3 [35.3, 61.3]``."""
-    iv = row.get("score_interval")
-    return f"{row['score']:.1f}" + (f" [{iv[0]:.1f}, {iv[1]:.1f}]" if iv else "")
+    return f"{score:.1f}" + (f" [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else "")
+
+
+def _score_cell(row: dict) -> str:
+    return format_score(row["score"], row.get("score_interval"))
 
 
 def _table(by_method: dict[str, dict], columns: dict[str, str], title: str) -> str:

@@ -178,11 +178,19 @@ def select_checkpoint(ckpts: list[str | os.PathLike], tasks: list[str], n_val: i
     return best, val
 
 
+def split_episode_scores(run_dir: str | os.PathLike, task: str, split: str = "test") -> list[float]:
+    """Episode totals × 100 of ``task`` on ``split`` from ``run_dir/episodes.jsonl`` (written by
+    ``finetune_and_evaluate``), in episode order."""
+    path = Path(run_dir) / "episodes.jsonl"
+    rows = [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+    return [100.0 * r["total_reward"] for r in rows if r["task"] == task and r["split"] == split]
+
+
 def load_results(path: str | os.PathLike) -> dict:
     return json.loads(Path(path).read_text())
 
 
-__all__ += ["load_results"]
+__all__ += ["load_results", "split_episode_scores"]
 
 
 def finetune_and_evaluate(
