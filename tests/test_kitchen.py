@@ -128,6 +128,34 @@ def test_bc_run_with_evaluation(tmp_path, tiny):
     assert "Slide door" in kitchen_table(summary)
 
 
+def _runs(backbone: str, rate: float, seeds=(0, 1, 2), n: int = 20) -> list[dict]:
+    """Runs of two tasks whose final evaluation succeeds on the first ``rate`` share of ``n`` episodes."""
+    k = round(rate * n)
+    outcomes = [1] * k + [0] * (n - k)
+    return [{"backbone": backbone, "task": t, "view": "left_cap", "seed": s,
+             "evals": [{"step": 1, "success": 0.0}, {"step": 2, "success": 100.0 * k / n, "outcomes": outcomes}]}
+            for t in ("turn_knob", "slide_door") for s in seeds]
+
+
+def test_kitchen_intervals_and_lift_separate_backbones():
+    from lavaman_rl.evaluate.kitchen import backbone_lift, kitchen_table, summarise_runs
+
+    runs = _runs("good", 0.8) + _runs("bad", 0.3) + _runs("same", 0.3)
+    summary = summarise_runs(runs)
+    lo, hi = summary["good"]["final_interval"]["average"]
+    assert lo < summary["good"]["final"]["average"] == 80.0 < hi and summary["good"]["n_episodes"]["turn_knob"] == 60
+    assert summary["good"]["final_interval"]["average"][0] > summary["bad"]["final_interval"]["average"][1]
+    assert "80.0 [" in kitchen_table(summary)
+    apart = backbone_lift(runs, "good", "bad")
+    assert apart["delta"] == 50.0 and apart["delta_interval"][0] > 0 and set(apart["per_task"]) == {"turn_knob", "slide_door"}
+    tied = backbone_lift(runs, "same", "bad")
+    assert tied["delta"] == 0.0 and tied["delta_interval"][0] < 0 < tied["delta_interval"][1]
+    old = [{"backbone": "b", "task": "turn_knob", "view": "left_cap", "seed": 0, "evals": [{"step": 1, "success": 10.0}]}]
+    assert "final_interval" not in summarise_runs(old)["b"]
+    with pytest.raises(ValueError, match="outcomes"):
+        backbone_lift(old + _runs("a", 0.5), "b", "a")
+
+
 def _r3m_paths(n: int, T: int, shift: int) -> list[dict]:
     rng = np.random.default_rng(shift)
     out = []

@@ -20,10 +20,11 @@ from torchrl.envs import TransformedEnv
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write
 from lavaman_rl.envs.kitchen import VIEWS, KitchenEnv, image_key
+from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift
 from lavaman_rl.transforms import LavaManTransform
 
-__all__ = ["KitchenEvaluator", "PAPER_TABLE_3B", "TABLE_COLUMNS", "kitchen_table", "log_rollout", "plot_success",
-           "summarise_runs"]
+__all__ = ["KitchenEvaluator", "PAPER_TABLE_3B", "TABLE_COLUMNS", "backbone_lift", "episode_groups", "kitchen_table",
+           "log_rollout", "plot_success", "summarise_runs"]
 
 
 def log_rollout(log, td, path: str, trial: int, views: tuple[str, ...], name: str | None = None) -> None:
@@ -87,8 +88,8 @@ class KitchenEvaluator:
                  log_name: str | None = None) -> dict:
         """Success rate (%) over ``episodes``; the first ``record`` episodes go to ``log`` as
         ``{log_prefix}/ep<first_episode + i>`` at trials ``trial, trial + 1, ...``, their success series
-        named ``"{log_name}, ep<k>"``. Returns ``{success, episodes, trial: the next trial, recorded:
-        [(path, name)]}``."""
+        named ``"{log_name}, ep<k>"``. Returns ``{success, episodes, outcomes: [0/1 per episode], trial:
+        the next trial, recorded: [(path, name)]}``."""
         was_training = policy.training
         policy.eval()
         succ, recorded = [], []
@@ -104,8 +105,8 @@ class KitchenEvaluator:
                 recorded.append((path, name))
                 trial += 1
         policy.train(was_training)
-        return {"success": 100.0 * sum(succ) / max(1, len(succ)), "episodes": len(succ), "trial": trial,
-                "recorded": recorded}
+        return {"success": 100.0 * sum(succ) / max(1, len(succ)), "episodes": len(succ),
+                "outcomes": [int(bool(x)) for x in succ], "trial": trial, "recorded": recorded}
 
     def close(self) -> None:
         for env in (self.env, self._rec_env):
@@ -125,9 +126,14 @@ PAPER_TABLE_3B = {  # LaVA-Man (ViT-B/16, paper Table 3b), success %, max over e
 
 
 def summarise_runs(runs: list[dict]) -> dict:
-    """Runs ``{"backbone", "task", "view", "seed", "evals": [{"step", "success"}, ...]}`` →
+    """Runs ``{"backbone", "task", "view", "seed", "evals": [{"step", "success", "outcomes"?}, ...]}`` →
     ``{backbone: {"max": {task: %, "average": %}, "final": {...}, "n_runs": {task: n}}}``: per task the
-    mean over views × seeds of the best evaluation (R3M's report) and of the last one."""
+    mean over views × seeds of the best evaluation (R3M's report) and of the last one.
+
+    When the evaluations carry per-episode ``outcomes``, each backbone also gets ``final_interval``
+    (``{task: [lo, hi], "average": [lo, hi]}``, 95 % bootstrap over the final evaluation's episodes of
+    all views × seeds, resampled within task) and ``n_episodes`` (``{task: n}``); ``max`` has no
+    interval (a maximum over evaluations is biased upwards)."""
     out: dict = {}
     for r in runs:
         if not r["evals"]:
@@ -136,13 +142,44 @@ def summarise_runs(runs: list[dict]) -> dict:
         s = [e["success"] for e in r["evals"]]
         b["max"].setdefault(r["task"], []).append(max(s))
         b["final"].setdefault(r["task"], []).append(s[-1])
-    for b in out.values():
+    for name, b in out.items():
         for kind in ("max", "final"):
             per = {t: sum(v) / len(v) for t, v in b[kind].items()}
             b["n_runs"] = {t: len(v) for t, v in b[kind].items()}
             per["average"] = sum(per.values()) / len(per)
             b[kind] = per
+        if all("outcomes" in r["evals"][-1] for r in runs if r["backbone"] == name):
+            eps = episode_groups(runs, name)
+            b["final_interval"] = {t: list(bootstrap_interval(v)) for t, v in eps.items()}
+            b["final_interval"]["average"] = list(average_interval(list(eps.values())))
+            b["n_episodes"] = {t: len(v) for t, v in eps.items()}
     return out
+
+
+def episode_groups(runs: list[dict], backbone: str) -> dict[str, list[float]]:
+    """``{task: [100 · success of every episode of the final evaluation, all views × seeds]}`` of one backbone."""
+    groups: dict[str, list[float]] = {}
+    for r in runs:
+        if r["backbone"] == backbone:
+            outcomes = r["evals"][-1].get("outcomes")
+            if outcomes is None:
+                raise ValueError(f"run {backbone}/{r['task']}/{r['view']}/{r['seed']}: its final evaluation has no "
+                                 "per-episode outcomes (rerun it)")
+            groups.setdefault(r["task"], []).extend(100.0 * o for o in outcomes)
+    return groups
+
+
+def backbone_lift(runs: list[dict], a: str, b: str) -> dict:
+    """Final-evaluation lift of backbone ``a`` over ``b`` on the tasks both ran: ``{delta, delta_interval,
+    per_task: {task: {delta, delta_interval}}}`` (95 % bootstrap of the difference, episodes resampled
+    within task)."""
+    ga, gb = episode_groups(runs, a), episode_groups(runs, b)
+    tasks = [t for t in ga if t in gb]
+    if not tasks:
+        raise ValueError(f"backbones {a!r} and {b!r} share no task with per-episode outcomes")
+    res = lift([ga[t] for t in tasks], [gb[t] for t in tasks])
+    res["per_task"] = {t: lift([ga[t]], [gb[t]]) for t in tasks}
+    return res
 
 
 def kitchen_table(summary: dict, paper: bool = True) -> str:
@@ -156,8 +193,9 @@ def kitchen_table(summary: dict, paper: bool = True) -> str:
         lines.append("| LaVA-Man B/16, paper (max) | " + " | ".join(cells) + f" | {avg:.1f} |")
     for name, b in summary.items():
         for kind in ("max", "final"):
-            cells = [f"{b[kind][t]:.1f}" if t in b[kind] else "-" for t in tasks]
-            lines.append(f"| {name} ({kind}) | " + " | ".join(cells) + f" | {b[kind]['average']:.1f} |")
+            iv = b.get("final_interval", {}) if kind == "final" else {}
+            cells = [format_score(b[kind][t], iv.get(t)) if t in b[kind] else "-" for t in [*tasks, "average"]]
+            lines.append(f"| {name} ({kind}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

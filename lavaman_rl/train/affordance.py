@@ -8,6 +8,13 @@ that of the place logits over ``R·H·W`` (the expanded map or CLIPort's transpo
 place map is conditioned on the demonstrated pick (teacher forcing). Batches hold several samples
 (CLIPort trains with batch 1), drawn across all tasks given (multi-task), each with a random SE(2)
 transform applied to image, height and labels alike.
+
+The goal image that the affordance head receives is the backbone's own prediction (goal fully
+masked). The affordance loss alone gives the decoder and goal head no reason to keep predicting a goal,
+so two options keep that prediction meaningful: ``goal_loss > 0`` adds the pretext loss (the backbone's
+masked-goal MSE, ``LavaMan.loss``) on each sampled step's (observation, next observation, instruction),
+the next observation transformed with the same SE(2) augmentation, weighted by ``goal_loss``;
+``freeze_goal=True`` keeps the pretrained decoder and goal-image head frozen.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.images import resize_uint8
 from lavaman_rl.evaluate.agent import pose_labels
 from lavaman_rl.modules import load_lavaman, make_lavaman
 from lavaman_rl.modules.zoo import SHIPPED, is_shipped_name
@@ -43,11 +51,16 @@ from lavaman_rl.train.augment import augment_batch
 from lavaman_rl.train.checkpoint import truncate_metrics
 from lavaman_rl.train.pretrain import warmup_cosine
 
+GOAL_LABEL = ("label", "goal_image")  # uint8 [B, 3, H, W]: the observation after the step's action
+
 __all__ = [
     "FinetuneConfig",
     "AffordanceDemos",
     "build_model",
     "affordance_loss",
+    "goal_image_loss",
+    "augment_demo_batch",
+    "GOAL_LABEL",
     "finetune",
     "list_checkpoints",
 ]
@@ -74,10 +87,14 @@ class FinetuneConfig:
     log_every: int = 10
     seed: int = 0
     place_head: str = "expanded"  # "expanded" (the paper's 36-channel map) | "transport" (CLIPort's)
+    goal_loss: float = 0.0  # weight of the auxiliary pretext loss on (observation, next observation); 0: off
+    freeze_goal: bool = False  # keep the backbone's decoder and goal-image head frozen
 
     def __post_init__(self):
         if self.place_head not in PLACE_HEADS:
             raise ValueError(f"place_head: expected one of {PLACE_HEADS}, got {self.place_head!r}")
+        if self.goal_loss < 0:
+            raise ValueError(f"goal_loss: expected a weight >= 0, got {self.goal_loss}")
 
 
 class AffordanceDemos:
@@ -85,7 +102,8 @@ class AffordanceDemos:
 
     ``batch(idx)`` → TensorDict ``[B]`` with ``OBS_IMAGE`` uint8 ``[B, 3, H, W]``, ``OBS_HEIGHT``
     ``[B, 1, H, W]``, ``INSTRUCTION``, ``("label", "pick")`` / ``("label", "place")`` long ``[B, 2]``
-    (row, col) and ``("label", "rot")`` long ``[B]``. Episodes stay memory-mapped.
+    (row, col) and ``("label", "rot")`` long ``[B]``; with ``goal=True`` also ``GOAL_LABEL`` uint8
+    ``[B, 3, H, W]``, the observation after the step's action. Episodes stay memory-mapped.
     """
 
     def __init__(self, stores, max_episodes: int | None = None, rotations: int = 36):
@@ -136,16 +154,20 @@ class AffordanceDemos:
             self._texts[e] = seq
         return self._texts[e][t]
 
-    def batch(self, idx: list[int]) -> TensorDict:
-        imgs, hgts, texts = [], [], []
+    def batch(self, idx: list[int], goal: bool = False) -> TensorDict:
+        imgs, hgts, texts, goals = [], [], [], []
         for i in idx:
             e, t = self.index[i]
             td = self.episodes[e][0]
             imgs.append(td.get(keys.OBS_IMAGE)[t])
             hgts.append(td.get(keys.OBS_HEIGHT)[t])
             texts.append(self._instruction(e, t))
+            if goal:
+                if ("next", *keys.OBS_IMAGE) not in td.keys(include_nested=True):
+                    raise KeyError(f"episode {e}: no next observation {('next', *keys.OBS_IMAGE)!r} for the goal-image loss")
+                goals.append(td.get(("next", *keys.OBS_IMAGE))[t])
         ids = torch.as_tensor(idx)
-        return TensorDict(
+        out = TensorDict(
             {
                 keys.OBS_IMAGE: torch.stack(imgs).to(torch.uint8),
                 keys.OBS_HEIGHT: torch.stack(hgts).float(),
@@ -156,6 +178,9 @@ class AffordanceDemos:
             },
             batch_size=[len(idx)],
         )
+        if goal:
+            out.set(GOAL_LABEL, torch.stack(goals).to(torch.uint8))
+        return out
 
 
 def build_model(
@@ -193,6 +218,35 @@ def affordance_loss(td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
     pick_t = lp[:, 0] * w + lp[:, 1]
     place_t = rot * (h * w) + lq[:, 0] * w + lq[:, 1]
     return F.cross_entropy(pick.reshape(b, -1), pick_t), F.cross_entropy(place.reshape(b, -1), place_t)
+
+
+def augment_demo_batch(td: TensorDict, max_angle: float, max_shift: float, generator: torch.Generator) -> TensorDict:
+    """One random SE(2) transform per sample applied in place to ``OBS_IMAGE``, ``OBS_HEIGHT``, the pick
+    and place labels and, when present, ``GOAL_LABEL`` (warped with the image as 6 channels)."""
+    img = td.get(keys.OBS_IMAGE)
+    with_goal = GOAL_LABEL in td.keys(include_nested=True)
+    if with_goal:
+        img = torch.cat([img, td.get(GOAL_LABEL)], dim=1)
+    img, hgt, (pp, qp), _ = augment_batch(
+        img, td.get(keys.OBS_HEIGHT), [td.get(("label", "pick")), td.get(("label", "place"))],
+        max_angle, max_shift, generator=generator,
+    )
+    if with_goal:
+        td.set(GOAL_LABEL, img[:, 3:])
+    td.set(keys.OBS_IMAGE, img[:, :3])
+    td.set(keys.OBS_HEIGHT, hgt)
+    td.set(("label", "pick"), pp)
+    td.set(("label", "place"), qp)
+    return td
+
+
+def goal_image_loss(model: LavaManAffordance, td: TensorDict) -> torch.Tensor:
+    """The backbone's pretext loss (masked-goal MSE, ``LavaMan.loss``) with ``OBS_IMAGE`` as the start
+    and ``GOAL_LABEL`` as the goal, both resized to the backbone's input size."""
+    size = model.backbone_size
+    inp = TensorDict({keys.OBS_IMAGE: resize_uint8(td.get(keys.OBS_IMAGE), size), keys.INSTRUCTION: td.get(keys.INSTRUCTION),
+                      keys.GOAL_IMAGE: resize_uint8(td.get(GOAL_LABEL), size)}, batch_size=td.batch_size)
+    return model.backbone.loss(inp)
 
 
 def list_checkpoints(out_dir: str | os.PathLike) -> list[Path]:
@@ -269,6 +323,9 @@ def finetune(
     if cfg.freeze_backbone and not model.freeze_backbone:
         model.freeze_backbone = True
         model.backbone.requires_grad_(False)
+    if cfg.freeze_goal:
+        model.backbone.decoder.requires_grad_(False)
+        model.backbone.head.requires_grad_(False)
     opt = _optimizer(model, cfg)
     params = [p for g in opt.param_groups for p in g["params"]]
     lr_factor = warmup_cosine(cfg.warmup, cfg.steps, 0.1)
@@ -300,21 +357,16 @@ def finetune(
             for g in opt.param_groups:
                 g["lr"] = g["base_lr"] * lr_factor(step)
             idx = torch.randint(len(data), (cfg.batch_size,), generator=gen).tolist()
-            td = data.batch(idx)
+            with_goal = cfg.goal_loss > 0
+            td = data.batch(idx, goal=with_goal)
             if cfg.augment:
-                img, hgt, (pp, qp), _ = augment_batch(
-                    td.get(keys.OBS_IMAGE), td.get(keys.OBS_HEIGHT), [td.get(("label", "pick")), td.get(("label", "place"))],
-                    cfg.max_angle, cfg.max_shift, generator=gen,
-                )
-                td.set(keys.OBS_IMAGE, img)
-                td.set(keys.OBS_HEIGHT, hgt)
-                td.set(("label", "pick"), pp)
-                td.set(("label", "place"), qp)
+                augment_demo_batch(td, cfg.max_angle, cfg.max_shift, gen)
             td.set(keys.AFFORD_PICK_PIX, td.get(("label", "pick")))
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 model(td)
+                l_goal = goal_image_loss(model, td).float() if with_goal else None
             l_pick, l_place = affordance_loss(td)
-            loss = l_pick + l_place
+            loss = l_pick + l_place + (cfg.goal_loss * l_goal if with_goal else 0.0)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else float("inf"))
@@ -331,6 +383,8 @@ def finetune(
                     "lr": opt.param_groups[0]["lr"],
                     "seconds": time.time() - t0,
                 }
+                if with_goal:
+                    rec["goal_loss"] = float(l_goal.detach())
                 mf.write(json.dumps(rec) + "\n")
                 mf.flush()
                 bar.set_postfix(loss=f"{rec['loss']:.3f}")

@@ -39,6 +39,8 @@ train:                         # FinetuneConfig (steps / save_every come from bu
   log_every: 10
   seed: 0
   place_head: expanded
+  goal_loss: 0.0              # > 0: add the pretext loss on (observation, next observation) with this weight
+  freeze_goal: false          # keep the backbone's decoder and goal-image head frozen
 eval:
   n_val: 50                    # val seeds per checkpoint (the checkpoint is chosen on these)
   n_test: 50                   # test seeds, read once per cell

@@ -31,6 +31,8 @@ train:
   log_every: 10
   seed: 0
   place_head: expanded       # expanded (the paper's 36-channel map) | transport (CLIPort's rotated-crop correlation)
+  goal_loss: 0.0              # > 0: add the pretext loss on (observation, next observation) with this weight
+  freeze_goal: false          # keep the backbone's decoder and goal-image head frozen
 eval:
   n_val: 3                   # val seeds per task per checkpoint (CLIPort: checkpoint chosen on val)
   n_test: 10                 # test seeds per task (paper: 100)
