@@ -9,7 +9,7 @@ export TRANSFORMERS_OFFLINE := 1
 export MUJOCO_GL ?= egl
 export MS_SKIP_ASSET_DOWNLOAD_PROMPT := 1
 
-.PHONY: setup demo test test-slow bench clean
+.PHONY: setup demo test test-slow bench screenshots screenshots-docs clean
 
 setup: $(STAMP)
 
@@ -33,6 +33,31 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	@for f in benchmarks/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+
+# `make screenshots` (opt-in, not part of `make test`; needs Chromium: sudo apt-get install -y chromium):
+# PNGs of the Rerun recordings that `make demo` (DEMO_OUT) and recipes/bc_franka_kitchen.py (KITCHEN_OUT)
+# left, rendered by Rerun's web viewer in headless Chromium, into SHOT_DIR/rerun_<run>_<file>.png.
+# `make screenshots-docs` remakes docs/img/rerun_tabletop.png and rerun_pretext.png from two small
+# recordings (scripts/example_recordings.py, written under EXAMPLE_RRD).
+DEMO_OUT ?= runs/main_job
+KITCHEN_OUT ?= runs/bc_franka_kitchen
+EXAMPLE_RRD ?= /tmp/lavaman_example_rrd
+SHOT_DIR ?= docs/img
+SHOT_FLAGS ?= --width 1280 --height 800 --panels collapsed --timeout 1800
+
+screenshots: $(STAMP)
+	@n=0; for f in $(DEMO_OUT)/rollouts_*.rrd $(DEMO_OUT)/pretrain/pretrain.rrd $(DEMO_OUT)/pretrain/pretext/pretext.rrd \
+	        $(KITCHEN_OUT)/rollouts.rrd; do \
+	    [ -f "$$f" ] || continue; n=$$((n + 1)); \
+	    case "$$f" in $(KITCHEN_OUT)/*) run=kitchen;; *) run=main_job;; esac; \
+	    echo "== $$f"; $(BIN)/python scripts/screenshot_rrd.py "$$f" $(SHOT_DIR)/rerun_$${run}_$$(basename "$$f" .rrd).png $(SHOT_FLAGS) || exit 1; \
+	done; \
+	[ $$n -gt 0 ] || { echo "no recordings under $(DEMO_OUT) or $(KITCHEN_OUT): run make demo first" >&2; exit 1; }
+
+screenshots-docs: $(STAMP)
+	$(BIN)/python scripts/example_recordings.py $(EXAMPLE_RRD)
+	$(BIN)/python scripts/screenshot_rrd.py $(EXAMPLE_RRD)/eval.rrd docs/img/rerun_tabletop.png $(SHOT_FLAGS)
+	$(BIN)/python scripts/screenshot_rrd.py $(EXAMPLE_RRD)/pretext/pretext.rrd docs/img/rerun_pretext.png $(SHOT_FLAGS)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info

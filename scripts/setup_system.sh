@@ -3,6 +3,8 @@
 # (MuJoCo offscreen for Franka Kitchen). Debian bookworm's Mesa 22 lavapipe lacks
 # descriptorBindingPartiallyBound, so Mesa comes from bookworm-backports (Mesa 25).
 # Idempotent: does nothing when the libraries are already present.
+# Chromium, which only `make screenshots` needs (scripts/screenshot_rrd.py), is not installed here: it is
+# opt-in, `sudo apt-get install -y chromium` (docs/recordings.md).
 set -euo pipefail
 
 have_pkgs() {
