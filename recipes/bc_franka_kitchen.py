@@ -39,8 +39,11 @@ from omegaconf import DictConfig, OmegaConf
 from lavaman_rl.data.kitchen_demos import (
     bc_dataset, demo_image_key, generate_kitchen_demos, import_r3m_demos, task_demos,
 )
+from lavaman_rl.data.executors import Executor
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.evaluate.kitchen import TABLE_COLUMNS, KitchenEvaluator, kitchen_table, plot_success, summarise_runs
+from lavaman_rl.evaluate.kitchen import (
+    TABLE_COLUMNS, KitchenEvaluator, backbone_lift, kitchen_table, plot_success, summarise_runs,
+)
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.modules import build_lavaman, load_lavaman
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
@@ -57,7 +60,8 @@ def get_demos(cfg: DictConfig, out: Path):
         return import_r3m_demos(cfg.demos.r3m_root, root, tasks=list(cfg.tasks), num_demos=cfg.demos.per_task)
     views = ("left_cap", "right_cap")  # both views are stored: the recorder and pretraining use them
     return generate_kitchen_demos(root, tasks=list(cfg.tasks), per_task=cfg.demos.per_task, views=views,
-                                  seed=cfg.demos.seed, noise=cfg.demos.noise)
+                                  seed=cfg.demos.seed, noise=cfg.demos.noise, executor=Executor.from_cfg(cfg.demos),
+                                  seeds_per_task=int(cfg.demos.get("seeds_per_task", 5)))
 
 
 def write_pairs(store, cfg: DictConfig, root: Path) -> None:
@@ -130,7 +134,8 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, t
     rows = train_bc(policy, feats[key], bc, evaluate=evaluate, metrics_path=Path(cfg.out) / "metrics.jsonl",
                     desc=f"{slug}:{task}:{view}:{seed}")
     run = {"backbone": name, "task": task, "view": view, "seed": seed, "demos": len(demos),
-           "evals": [{"step": r["step"], "success": r["success"], "loss": r["loss"]} for r in rows]}
+           "evals": [{"step": r["step"], "success": r["success"], "loss": r["loss"], "outcomes": r["outcomes"]}
+                      for r in rows]}
     write_json(run, path)
     return run, state["trial"], state["recorded"]
 
@@ -178,12 +183,20 @@ def main(cfg: DictConfig) -> None:
         "config": OmegaConf.to_container(cfg, resolve=True), "summary": summary, "table": table, "runs": runs,
         "wall_time_s": {"total": wall, "demos": t_demos, "backbone": t_backbone},
     }
+    pretrained = [b for b in summary if b != "random init"]
+    if "random init" in summary and len(pretrained) == 1 and all("final_interval" in summary[b] for b in summary):
+        results["lift"] = {"backbone": pretrained[0], "over": "random init",
+                           **backbone_lift(runs, pretrained[0], "random init")}
     write_json(results, out / "results.json")
     plot_success(runs, out / "success.png")
     print("\nFranka Kitchen success (%), layout of paper Table 3(b); max = best evaluation (R3M's report), "
           f"final = last evaluation; mean over views {list(cfg.views)} x seeds {list(cfg.seeds)}, "
           f"{cfg.eval.episodes} rollouts per evaluation\n")
     print(table)
+    if "lift" in results:
+        lf = results["lift"]
+        print(f"lift {lf['backbone']} − random init (final evaluation, average): {lf['delta']:+.1f} "
+              f"[{lf['delta_interval'][0]:.1f}, {lf['delta_interval'][1]:.1f}]")
     print(f"wall time {wall / 60:.1f} min; wrote {out / 'results.json'}, {out / 'success.png'}, {out / cfg.rrd}")
 
 

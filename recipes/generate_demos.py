@@ -1,22 +1,25 @@
 """Oracle demonstrations of a tabletop task, stored as a ``DemoStore``.
 
     python recipes/generate_demos.py task=put-block-in-bowl split=train n=100 out=DIR workers=2
+    python recipes/generate_demos.py task=put-block-in-bowl n=5000 out=DIR executor=ray ray.address=auto
 
 Seeds follow CLIPort (train 0, 2, 4, ...; val 1, 3, 5, ...; test 10001, 10003, ...). Each seed is
 rolled out with the oracle; episodes with total reward > 0.99 are kept as one ``DemoStore``
 episode under ``DIR`` (the TorchRL rollout ``[T]``: root ``("observation", "image"|"height")``,
 ``"language_instruction"``, ``("action", "pick"|"place")``, plus ``"reward"`` ``[T, 1]`` and
 ``"seed"`` ``[T]``, and ``("next", ...)`` with the next colour image, reward and done flags).
-Every attempted seed is logged in ``DIR/attempts.jsonl``, so an interrupted run resumes where it
-stopped (done seeds, saved or failed, are skipped). ``DIR/summary.json`` = {task, split,
-n_requested, n_saved, oracle_success_rate, seconds}.
+The seeds are tried in rounds of tasks of ``seeds_per_task`` seeds, run by ``executor=local``
+(``workers`` processes) or ``executor=ray`` (a Ray cluster; ``lavaman_rl.data.executors``); the
+kept episodes are the first ``n`` successful seeds whatever the executor. Every attempted seed is
+logged in ``DIR/attempts.jsonl``, so an interrupted run resumes where it stopped (done seeds,
+saved or failed, are skipped). ``DIR/summary.json`` = {task, split, n_requested, n_saved,
+oracle_success_rate, seconds}.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
-import multiprocessing as mp
 import os
 import time
 from pathlib import Path
@@ -24,37 +27,12 @@ from pathlib import Path
 import hydra
 import torch
 from omegaconf import DictConfig
-from tqdm import tqdm
 
-
-from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed
 from lavaman_rl.data.demos import DemoStore
-
-_ENV = None
-
-
-def _init_worker(task: str, split: str, mode: str, threads: int) -> None:
-    global _ENV
-    torch.set_num_threads(threads)
-    from lavaman_rl.envs.tabletop import TabletopEnv
-
-    _ENV = TabletopEnv(task=task, split=split, mode=mode)
-
-
-def oracle_episode(seed: int):
-    """Roll out the oracle on scene ``seed`` in this process's env: ``(seed, td [T], total)``."""
-    from lavaman_rl.envs.tabletop import OraclePolicy
-
-    env = _ENV
-    env.set_seed(seed)
-    td = env.rollout(max_steps=1000, policy=OraclePolicy(env), break_when_any_done=True)
-    td = td.exclude(("next", keys.OBS_HEIGHT[0], keys.OBS_HEIGHT[1]))
-    t = td.batch_size[0]
-    td.set(keys.REWARD, td.get(("next", keys.REWARD)).clone())
-    td.set("seed", torch.full((t,), seed, dtype=torch.int64))
-    return seed, td, float(env.total_reward)
+from lavaman_rl.data.executors import Executor, Quota, fill_quotas
+from lavaman_rl.data.seeded_demos import tabletop_demo_task
 
 
 def _read_attempts(path: Path) -> dict[int, float]:
@@ -68,52 +46,37 @@ def _read_attempts(path: Path) -> dict[int, float]:
 
 
 def generate(task: str, split: str, n: int, out: str | os.PathLike, *, mode: str = "seen",
-             workers: int = 2, progress: bool = True, threads: int = 1) -> dict:
-    """Fill ``out`` with ``n`` successful oracle demonstrations; returns the summary dict."""
+             workers: int = 2, progress: bool = True, executor: Executor | None = None,
+             seeds_per_task: int = 10, max_tries: int | None = None) -> dict:
+    """Fill ``out`` with ``n`` successful oracle demonstrations; returns the summary dict.
+    ``executor`` (default: ``workers`` local processes) runs the tasks of ``seeds_per_task`` seeds;
+    ``max_tries`` bounds the seeds tried by this call (None: until ``n`` are stored)."""
     from lavaman_rl.envs.tabletop import TASKS
 
     if task not in TASKS:
         raise ValueError(f"task: unknown task {task!r}; known tasks: {sorted(TASKS)}")
     if n < 0:
         raise ValueError(f"n: expected a non-negative number of demonstrations, got {n}")
-    out = Path(out)
+    ex = executor or Executor(workers=workers, progress=progress)
+    out = Path(out).absolute()  # tasks may run in other processes and on other nodes
     store = DemoStore(out)
     attempts_path = out / "attempts.jsonl"
     attempts = _read_attempts(attempts_path)
     done = set(attempts) | store.seeds()
     t0 = time.time()
-    seeds = (s for s in itertools.count(first_seed(split), 2) if s not in done)
-    saved = len(store)
-    bar = tqdm(total=n, initial=min(saved, n), desc=f"{task} {split}", disable=not progress)
-    workers = max(1, int(workers))
+    untried = (s for s in itertools.count(first_seed(split), 2) if s not in done)
 
-    def record(seed, td, total):
-        nonlocal saved
-        ok = total > SUCCESS_THRESHOLD
-        if ok and saved < n:
-            instr = [str(x) for x in td.get(keys.INSTRUCTION).tolist()]
-            store.append(td, {"seed": seed, "task": task, "split": split, "mode": mode,
-                              "instruction": instr, "total_reward": total,
-                              "steps": int(td.batch_size[0])})
-            saved += 1
-            bar.update(1)
+    def log(_key, records):
         with open(attempts_path, "a") as f:
-            f.write(json.dumps({"seed": seed, "total_reward": total, "success": ok}) + "\n")
-        attempts[seed] = total
+            for r in records:
+                if r["seed"] not in attempts:
+                    total = float(r["total_reward"] or 0.0)
+                    f.write(json.dumps({"seed": r["seed"], "total_reward": total,
+                                        "success": total > SUCCESS_THRESHOLD}) + "\n")
+                    attempts[r["seed"]] = total
 
-    if workers == 1:  # in-process: no start-up cost
-        _init_worker(task, split, mode, threads)
-        while saved < n:
-            record(*oracle_episode(next(seeds)))
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker,
-                      initargs=(task, split, mode, threads)) as pool:
-            while saved < n:
-                k = min(2 * workers, n - saved + workers - 1)
-                for result in pool.imap(oracle_episode, [next(seeds) for _ in range(k)]):
-                    record(*result)
-    bar.close()
+    fill_quotas(tabletop_demo_task, {task: Quota((str(out), task, split, mode), untried, n - len(store), max_tries)},
+                ex, seeds_per_task, desc=f"{task} {split}", on_records=log)
     n_ok = sum(1 for v in attempts.values() if v > SUCCESS_THRESHOLD)
     summary = {
         "task": task, "split": split, "n_requested": int(n), "n_saved": len(store),
@@ -128,8 +91,8 @@ def generate(task: str, split: str, n: int, out: str | os.PathLike, *, mode: str
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.threads))
     summary = generate(cfg.task, cfg.split, int(cfg.n), cfg.out, mode=cfg.mode,
-                       workers=int(cfg.workers), progress=bool(cfg.progress),
-                       threads=int(cfg.threads))
+                       executor=Executor.from_cfg(cfg), seeds_per_task=int(cfg.seeds_per_task),
+                       max_tries=cfg.max_tries)
     print(json.dumps(summary))
 
 

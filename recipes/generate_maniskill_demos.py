@@ -1,13 +1,17 @@
 """Motion-planned demonstrations of a ManiSkill3 tabletop task, stored as a ``DemoStore``.
 
     python recipes/generate_maniskill_demos.py task=StackCube-v1 n=20 out=DIR
+    python recipes/generate_maniskill_demos.py task=StackCube-v1 n=2000 max_tries=4000 out=DIR executor=ray ray.address=auto
 
 Scenes ``seed0, seed0 + 1, ...`` are solved with ManiSkill's motion-planning solutions (mplib, which
-is why the environment holds numpy < 2); successful episodes are kept. Each episode holds per step
+is why the environment holds numpy < 2); successful episodes are kept, the first ``n`` successful
+seeds whatever runs the tasks of ``seeds_per_task`` seeds: ``executor=local`` (``workers``
+processes) or ``executor=ray`` (a Ray cluster; ``lavaman_rl.data.executors``). Each episode holds per step
 ``("observation", "image")``, ``("observation", "state")``, ``"action"`` (``pd_joint_pos``), ``"reward"``,
 ``"success"``; its metadata the seed, task and instruction. A rerun skips seeds already tried
 (``DIR/attempts.jsonl``). With ``pairs=true`` the first and last frame of every demonstration and
-the instruction are written as pretraining pairs (``DIR/pairs``, source ``maniskill``).
+the instruction are written as pretraining pairs (``DIR/pairs``, source ``maniskill``; episodes in
+seed order).
 ``DIR/summary.json`` = {task, n_requested, n_saved, planner_success_rate, seconds}.
 """
 
@@ -20,47 +24,44 @@ from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
-from tqdm import tqdm
-
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.data.executors import Executor, Quota, fill_quotas
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.envs.maniskill import ManiSkillEnv
+from lavaman_rl.data.seeded_demos import maniskill_demo_task
+from lavaman_rl.envs.maniskill import TASKS
 
 
 def generate(cfg: DictConfig) -> dict:
-    out = Path(cfg.out)
+    if cfg.task not in TASKS:
+        raise ValueError(f"task: unknown ManiSkill task {cfg.task!r}; known: {sorted(TASKS)}")
+    out = Path(cfg.out).absolute()  # tasks may run in other processes and on other nodes
     out.mkdir(parents=True, exist_ok=True)
     store = DemoStore(out / "episodes")
     log = out / "attempts.jsonl"
-    rows = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
+    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
     tried = {r["seed"]: r["saved"] for r in rows}
-    env = ManiSkillEnv(cfg.task, pixels=True, image_size=tuple(cfg.image_size), control_mode="pd_joint_pos")
+    done = set(tried) | store.seeds()
+    untried = [s for s in range(cfg.seed0, cfg.seed0 + cfg.max_tries) if s not in done]
     t0 = time.time()
-    bar = tqdm(total=cfg.n, initial=min(len(store), cfg.n), desc=f"{cfg.task} demos")
-    seed = cfg.seed0
-    try:
-        while len(store) < cfg.n and seed < cfg.seed0 + cfg.max_tries:
-            if seed not in tried:
-                steps = env.plan_demo(seed)
-                if steps is not None:
-                    store.append(steps, {"seed": seed, "task": cfg.task, "instruction": env.instruction,
-                                         "steps": int(steps.shape[0])})
-                    bar.update(1)
-                tried[seed] = steps is not None
-                with open(log, "a") as f:
-                    f.write(json.dumps({"seed": seed, "saved": tried[seed]}) + "\n")
-            seed += 1
-    finally:
-        bar.close()
-        env.close()
+
+    def record(_key, records):
+        with open(log, "a") as f:
+            for r in records:
+                if r["seed"] not in tried:
+                    tried[r["seed"]] = r["saved"]
+                    f.write(json.dumps({"seed": r["seed"], "saved": r["saved"]}) + "\n")
+
+    quota = Quota((str(out / "episodes"), cfg.task, list(cfg.image_size)), untried, int(cfg.n) - len(store))
+    fill_quotas(maniskill_demo_task, {cfg.task: quota}, Executor.from_cfg(cfg), int(cfg.get("seeds_per_task", 4)),
+                desc=f"{cfg.task} demos", on_records=record)
     if cfg.pairs and len(store):  # rebuilt from all stored episodes, then swapped in
         tmp = out / "pairs.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
         with PairWriter(tmp) as writer:
-            for steps, meta in store:
+            for steps, meta in store.by_seed():
                 writer.add(steps[keys.OBS_IMAGE][0], steps[keys.OBS_IMAGE][-1], meta["instruction"], "maniskill")
         shutil.rmtree(out / "pairs", ignore_errors=True)
         tmp.rename(out / "pairs")

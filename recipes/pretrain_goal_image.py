@@ -4,6 +4,7 @@
     python recipes/pretrain_goal_image.py out=runs/pt data.pairs=PAIRS pretrain_preset=b16
     torchrun --nproc_per_node=2 recipes/pretrain_goal_image.py out=runs/ddp  # DDP (gloo on CPU)
     python recipes/pretrain_goal_image.py ablation.fusion=false              # paper Fig. 6 ablations
+    python recipes/pretrain_goal_image.py generate_only=true data.generate.executor=ray data.generate.ray.address=auto
 
 With ``data.pairs=null`` (default) the recipe first rolls out oracle demonstrations of the tabletop /
 OOPP tasks in ``data.generate`` (train split for training, val split for held-out scenes) and keeps
@@ -20,6 +21,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.data.executors import Executor
 from lavaman_rl.data.pairs import PairDataset
 from lavaman_rl.train.pretrain import PretrainConfig, init_distributed, pretrain
 from lavaman_rl.train.sim_pairs import generate_sim_pairs
@@ -57,7 +59,8 @@ def simulator_pairs(cfg: DictConfig, out: Path) -> dict[str, Path]:
     for name, (tasks, seed, split) in sets.items():
         roots[name] = data / f"pairs_{name}"
         reports[name] = generate_sim_pairs(roots[name], data / f"demos_{name}", OmegaConf.to_container(tasks, resolve=True),
-                                           seed=seed, split=split, workers=int(g.get("workers", 1)))
+                                           seed=seed, split=split, executor=Executor.from_cfg(g),
+                                           seeds_per_task=int(g.get("seeds_per_task", 25)))
     totals = {k: PairDataset(r).summary() for k, r in roots.items()}
     atomic_write_text(data / "generation.json", json.dumps({"this_call": reports, "pairs_per_source": totals}, indent=1))
     print(f"simulator pairs per source: {totals}")

@@ -34,7 +34,7 @@ class DemoStore:
     """Episodes of demonstration steps, one directory each under ``root`` (created if missing).
 
     ``store.append(td_steps, meta)`` adds an episode; ``len(store)``, ``store[i] -> (td, meta)``,
-    iteration and ``store.seeds()`` (the ``meta["seed"]`` of every stored episode, for resuming)
+    iteration, ``store.by_seed()`` and ``store.seeds()`` (the ``meta["seed"]`` of every stored episode, for resuming)
     read it back. Episodes are ordered by their index (insertion order).
     """
 
@@ -111,6 +111,18 @@ class DemoStore:
     def __iter__(self) -> Iterator[tuple[TensorDictBase, dict]]:
         for d in self._episode_dirs():
             yield self._load(d)
+
+    def by_seed(self, seeds=None) -> Iterator[tuple[TensorDictBase, dict]]:
+        """Episodes ordered by ``meta["seed"]`` (episodes without one last, then by index): one order
+        whatever order concurrent writers stored them in. ``seeds``: only the episodes of these seeds."""
+        dirs = self._episode_dirs()
+        metas = [read_json(d / "meta.json", "episode metadata") for d in dirs]
+        order = sorted(range(len(dirs)), key=lambda i: ("seed" not in metas[i], metas[i].get("seed", 0), i))
+        if seeds is not None:
+            seeds = set(seeds)
+            order = [i for i in order if metas[i].get("seed") in seeds]
+        for i in order:
+            yield TensorDict.load_memmap(str(dirs[i] / "steps")), metas[i]
 
     def metas(self) -> list[dict]:
         """The metadata dict of every episode, in order (reads only the JSON files)."""

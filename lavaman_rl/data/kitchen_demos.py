@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import os
 import pickle
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 from tensordict import TensorDict
-from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
@@ -86,14 +86,35 @@ def record_demo(task: str, seed: int, views=VIEWS, noise: float = 0.05, env: Kit
     return steps, meta
 
 
+def kitchen_episode(env: KitchenEnv, seed: int, *, task: str, views=VIEWS, noise: float = 0.05):
+    """One scripted-expert episode: ``(steps [T], meta, success)`` (the ``store_seeds`` episode form)."""
+    steps, meta = record_demo(task, seed, views, noise, env=env)
+    return steps, meta, meta["success"]
+
+
+def kitchen_demo_task(root: str, task: str, views: list[str], noise: float, seeds: list[int]) -> list[dict]:
+    """One task of ``generate_kitchen_demos``: the expert demos of ``seeds`` of ``task`` into ``root``."""
+    from lavaman_rl.data.seeded_demos import store_seeds
+
+    return store_seeds(root, seeds, partial(KitchenEnv, task, views=tuple(views)),
+                       partial(kitchen_episode, task=task, views=tuple(views), noise=float(noise)),
+                       match={"task": task})
+
+
 def generate_kitchen_demos(root: str | os.PathLike, tasks=tuple(TASKS), per_task: int = 25, views=VIEWS,
                            seed: int = 0, noise: float = 0.05, max_attempts: int = 4,
-                           strict: bool = True) -> DemoStore:
+                           strict: bool = True, executor=None, seeds_per_task: int = 5) -> DemoStore:
     """Stores ``per_task`` successful expert demos per task under ``root`` (resumable).
 
     Task ``k``'s episodes use seeds ``seed + 10_000 k + i``, ``i = 0, 1, ...``; seeds already in the
     store are skipped, failed episodes are not stored, and at most ``max_attempts × per_task`` seeds
-    are tried per task (then ``strict`` raises, otherwise the task keeps fewer demos)."""
+    are tried per task (then ``strict`` raises, otherwise the task keeps fewer demos). The seeds run
+    in tasks of ``seeds_per_task`` seeds on ``executor`` (a ``lavaman_rl.data.executors.Executor``:
+    local processes or Ray; default: this process); the stored demos are the first successful seeds
+    of each task whatever runs them."""
+    from lavaman_rl.data.executors import Executor, Quota, fill_quotas
+    from lavaman_rl.data.seeded_demos import close_cached_env
+
     for t in tasks:
         if t not in TASKS:
             raise ValueError(f"tasks: expected names from {sorted(TASKS)}, got {t!r}")
@@ -101,30 +122,19 @@ def generate_kitchen_demos(root: str | os.PathLike, tasks=tuple(TASKS), per_task
     metas = store.metas()
     have = {t: sum(1 for m in metas if m.get("task") == t and m.get("success")) for t in tasks}
     tried = {(m.get("task"), m.get("seed")) for m in metas}
-    todo = sum(max(0, per_task - have[t]) for t in tasks)
-    bar = tqdm(total=todo, desc="kitchen demos", disable=todo == 0)
+    quotas = {}
     for task in tasks:
-        if have[task] >= per_task:
-            continue
-        env = KitchenEnv(task, views=tuple(views))
-        try:
-            for i in range(max_attempts * per_task):
-                if have[task] >= per_task:
-                    break
-                s = demo_seed(task, i, seed)
-                if (task, s) in tried:
-                    continue
-                steps, meta = record_demo(task, s, views, noise, env=env)
-                if meta["success"]:
-                    store.append(steps, meta)
-                    have[task] += 1
-                    bar.update(1)
-        finally:
-            env.close()
+        seeds = [demo_seed(task, i, seed) for i in range(max_attempts * per_task)]
+        quotas[task] = Quota((str(Path(root).absolute()), task, list(views), float(noise)),
+                             [s for s in seeds if (task, s) not in tried], per_task - have[task])
+    fill_quotas(kitchen_demo_task, quotas, executor or Executor(), seeds_per_task, desc="kitchen demos")
+    close_cached_env()  # the environment of tasks run in this process
+    metas = store.metas()
+    for task in tasks:
+        have[task] = sum(1 for m in metas if m.get("task") == task and m.get("success"))
         if have[task] < per_task and strict:
             raise RuntimeError(f"task {task}: only {have[task]} of {per_task} expert demos succeeded "
                                f"in {max_attempts * per_task} seeds")
-    bar.close()
     return store
 
 

@@ -8,11 +8,14 @@ Layout of a pair root::
           goal   uint8 [n, 3, H, W]
           pick   float32 [n, 3]          (NaN where absent)
           place  float32 [n, 3]
-          pairs.json                      {"source", "height", "width", "count", "instructions": [...]}
+          pairs.json                      {"source", "height", "width", "count", "instructions": [...],
+                                           "origin": the writer's origin dict, when it has one}
 
 Each shard holds one source at one resolution, so sources of any resolution live side by side.
 Several writers (different processes) may add shards to the same root at the same time: shard names
-are unique and the reader only sees complete (renamed) shards.
+are unique and the reader only sees complete (renamed) shards. A writer's ``origin`` (e.g. the
+episodes it converted) is stored in each of its shards, so a generator can tell from the shards
+alone which of its work is on disk (``shard_origins``).
 
 ``PairDataset`` reads all shards, resizes images to a preset's size on access and returns
 ``TensorDict`` samples keyed with ``lavaman_rl.keys``; ``collate_pairs`` batches them for
@@ -81,12 +84,18 @@ class PairWriter:
             w.add(start, goal, "put the red block in the bowl", source="tabletop")
     """
 
-    def __init__(self, root: str | os.PathLike, shard_size: int = 512):
+    def __init__(self, root: str | os.PathLike, shard_size: int = 512, origin: dict | None = None):
         if shard_size < 1:
             raise ValueError(f"shard_size must be >= 1, got {shard_size}")
+        if origin is not None:
+            try:
+                json.dumps(origin)
+            except TypeError as err:
+                raise TypeError(f"origin: expected a JSON-serialisable dict ({err})") from err
         self.root = Path(root)
         (self.root / "shards").mkdir(parents=True, exist_ok=True)
         self.shard_size = shard_size
+        self.origin = origin
         self._buf: dict[tuple[str, int, int], list] = {}
         self.count = 0
         self.shards_written: list[Path] = []
@@ -126,6 +135,8 @@ class PairWriter:
         tmp = self.root / "shards" / f".tmp-{name}"
         td.memmap(tmp)
         meta = {"source": source, "height": h, "width": w, "count": len(buf), "instructions": [b[2] for b in buf]}
+        if self.origin is not None:
+            meta["origin"] = self.origin
         with open(tmp / META_FILE, "w") as f:
             json.dump(meta, f)
         final = self.root / "shards" / name
@@ -182,6 +193,20 @@ def resized_copy(src: str | os.PathLike, dst: str | os.PathLike, image_size: Seq
                        "instructions": sh.instructions}, f)
         os.rename(tmp, dst / "shards" / name)
     return dst
+
+
+def shard_origins(root: str | os.PathLike) -> list[dict]:
+    """The ``origin`` of every complete shard under ``root`` that has one (``PairWriter(origin=...)``)."""
+    shard_dir = Path(root) / "shards"
+    if not shard_dir.is_dir():
+        return []
+    out = []
+    for p in sorted(shard_dir.iterdir()):
+        if p.is_dir() and not p.name.startswith(".tmp-"):
+            origin = read_json(p / META_FILE, "pair shard metadata").get("origin")
+            if origin is not None:
+                out.append(origin)
+    return out
 
 
 def remove_partial_shards(root: str | os.PathLike) -> int:

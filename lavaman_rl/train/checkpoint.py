@@ -117,6 +117,22 @@ def latest_checkpoint(ckpt_dir: str | os.PathLike) -> Path | None:
     return p
 
 
+def checkpoint_step(path: str | os.PathLike) -> int:
+    """The step of a checkpoint directory ``.../step_00001000`` (1000)."""
+    name = Path(path).name
+    if not name.startswith("step_") or not name[5:].isdigit():
+        raise ValueError(f"{path}: not a checkpoint directory (expected a name step_XXXXXXXX)")
+    return int(name[5:])
+
+
+def checkpoint_at(ckpt_dir: str | os.PathLike, step: int) -> Path:
+    """The complete checkpoint of ``step`` in ``ckpt_dir``; FileNotFoundError naming it otherwise."""
+    p = Path(ckpt_dir) / f"step_{int(step):08d}"
+    if not (p / WEIGHTS).is_file() or not (p / STATE).is_file():
+        raise FileNotFoundError(f"checkpoint {p} is missing or incomplete (needs {WEIGHTS} and {STATE})")
+    return p
+
+
 def load_weights(path: str | os.PathLike, model: torch.nn.Module) -> None:
     """Load ``model.safetensors`` of a checkpoint into ``model``; only frozen parameters may be absent."""
     path = Path(path)

@@ -45,7 +45,9 @@ from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write, atomic_write_text
 from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, instructions_of
 from lavaman_rl.modules import make_lavaman, save_lavaman
-from lavaman_rl.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint, truncate_metrics
+from lavaman_rl.train.checkpoint import (
+    checkpoint_at, checkpoint_step, latest_checkpoint, load_checkpoint, save_checkpoint, truncate_metrics,
+)
 
 
 @dataclass
@@ -214,6 +216,27 @@ def _epoch_batches(sampler, epoch: int, batch: int, skip: int) -> list[list[int]
     return [idx[i * batch:(i + 1) * batch] for i in range(skip, n)]
 
 
+def _common_checkpoint(ckpt_dir: Path, latest: Path | None, d: DistInfo) -> Path | None:
+    """The checkpoint every rank resumes from: the newest step all ranks have. Ranks save their own
+    checkpoints without waiting for each other (rank 0 evaluates first), so a run killed at a
+    checkpoint step can leave one rank a checkpoint ahead; resuming each from its own ``latest``
+    would put the ranks at different steps. The earlier checkpoint is still there while
+    ``keep_checkpoints >= 2``."""
+    mine = checkpoint_step(latest) if latest is not None else 0
+    t = torch.tensor([mine], dtype=torch.int64, device=d.device)
+    dist.all_reduce(t, op=dist.ReduceOp.MIN)
+    common = int(t.item())
+    if common == mine:
+        return latest
+    if common == 0:
+        return None
+    try:
+        return checkpoint_at(ckpt_dir, common)
+    except FileNotFoundError as err:
+        raise FileNotFoundError(f"rank {d.rank}: resuming with the other ranks needs step {common}, the newest "
+                                f"step all ranks have ({err}; keep_checkpoints >= 2 keeps it)") from err
+
+
 def _all_mean(x: torch.Tensor, d: DistInfo) -> float:
     if d.world > 1:
         x = x.detach().clone()
@@ -321,6 +344,8 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     ckpt_dir = out / "checkpoints" if d.rank == 0 else out / "checkpoints" / f"rank{d.rank}"
     step = 0
     latest = latest_checkpoint(ckpt_dir)
+    if d.world > 1:
+        latest = _common_checkpoint(ckpt_dir, latest, d)
     if latest is not None:
         st = load_checkpoint(latest, model, opt, sched, gens)
         step = int(st["step"])

@@ -1,27 +1,29 @@
 """Pretraining pairs from the tabletop / OOPP simulator: oracle demonstrations → ``DemoStore`` →
 one (before, after, instruction) pair per completed sub-goal (``pairs_from_demos``).
 
-``generate_sim_pairs(pairs_root, demo_root, {task: episodes}, workers=N)`` is resumable: episodes
-whose seed is already in a task's ``DemoStore`` are not rolled out again, and pairs are written only
-for episodes not converted before (tracked per task in ``pairs_root/sim_episodes/<task>.json``).
-With ``workers > 1`` the tasks run in that many processes, all writing shards into the same root
-(``PairWriter`` shards are written atomically, and each task owns its own progress file).
+``generate_sim_pairs(pairs_root, demo_root, {task: episodes}, executor=...)`` splits every task's
+seeds into tasks of ``seeds_per_task`` seeds, run in local processes or on a Ray cluster
+(``lavaman_rl.data.executors``); every task rolls out its seeds not yet in the task's ``DemoStore``
+and writes the pairs of its episodes not converted before as one shard into the shared
+``pairs_root``. The shard records which episodes it holds (``origin`` = {"task", "seeds"}), so the
+shards alone tell what is converted: a task retried after its process died, or a rerun, adds no
+episode and no pair twice, and the output does not depend on the executor (pairs roots written by
+earlier versions kept that list in ``pairs_root/sim_episodes/<task>.json``, which is still read).
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
+from functools import partial
 from pathlib import Path
 
-from tqdm import tqdm
-
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.data.executors import Executor, run_tasks, seed_chunks
 from lavaman_rl.data.importers import pairs_from_demos
-from lavaman_rl.data.pairs import PairWriter, instructions_of
+from lavaman_rl.data.pairs import PairWriter, instructions_of, shard_origins
+from lavaman_rl.data.seeded_demos import close_cached_env, store_seeds, tabletop_env
 
 
 def source_name(task: str) -> str:
@@ -29,64 +31,74 @@ def source_name(task: str) -> str:
     return "oopp" if task.startswith("packing-") else "tabletop"
 
 
-def rollout_demos(task: str, store: DemoStore, seeds: list[int], split: str = "train", mode: str = "seen",
-                  desc: str | None = None) -> tuple[int, list[int]]:
+def sim_episode(env, seed: int):
+    """Oracle episode of scene ``seed``, kept whatever its reward (its rewarded steps become pairs):
+    ``(td [T] | None, meta, saved)``; not saved only when the scene cannot be built."""
+    from lavaman_rl.envs.tabletop import OraclePolicy, SceneBuildError
+
+    meta = {"seed": int(seed), "task": env.task_name, "split": env.split, "mode": env.mode}
+    env.set_seed(int(seed))
+    try:
+        td = env.rollout(env.max_steps, OraclePolicy(env), break_when_any_done=True)
+    except SceneBuildError:
+        return None, {**meta, "unbuildable": True}, False
+    td = td.exclude(keys.OBS_HEIGHT, ("next", *keys.OBS_HEIGHT))
+    meta.update(instructions=instructions_of(td), total_reward=float(env.total_reward))
+    return td, meta, True
+
+
+def rollout_demos(task: str, store: DemoStore, seeds: list[int], split: str = "train",
+                  mode: str = "seen") -> tuple[int, list[int]]:
     """Oracle episodes for ``seeds`` not yet in ``store``; returns (how many were added, the seeds
     whose scene cannot be built and so have no episode)."""
-    from lavaman_rl.envs.tabletop import OraclePolicy, SceneBuildError, TabletopEnv
-
-    have = store.seeds()
-    todo = [s for s in seeds if s not in have]
-    if not todo:
-        return 0, []
-    env = TabletopEnv(task, split=split, mode=mode)
-    unbuildable = []
-    try:
-        for s in tqdm(todo, desc=desc or f"demos {task}", leave=False):
-            env.set_seed(s)
-            try:
-                td = env.rollout(env.max_steps, OraclePolicy(env), break_when_any_done=True)
-            except SceneBuildError:
-                unbuildable.append(s)
-                continue
-            td = td.exclude(keys.OBS_HEIGHT, ("next", *keys.OBS_HEIGHT))
-            store.append(td, {"seed": s, "task": task, "split": split, "mode": mode, "instructions": instructions_of(td),
-                              "total_reward": float(env.total_reward)})
-    finally:
-        env.close()
-    return len(todo) - len(unbuildable), unbuildable
+    recs = store_seeds(store.root, seeds, partial(tabletop_env, task, split, mode), sim_episode)
+    added = sum(1 for r in recs if r["saved"] and not r.get("stored_before"))
+    return added, [r["seed"] for r in recs if r.get("unbuildable")]
 
 
-def _task_pairs(pairs_root: Path, demo_root: Path, task: str, n: int, seed: int, split: str, mode: str) -> dict:
-    """Roll out and convert one task's episodes (one process); returns its report."""
-    done_file = pairs_root / "sim_episodes" / f"{task}.json"
-    store = DemoStore(demo_root / task)
-    _, unbuildable = rollout_demos(task, store, list(range(seed, seed + int(n))), split, mode)
-    seen = set(json.loads(done_file.read_text())) if done_file.is_file() else set()
-    metas = store.metas()
-    new = [i for i, m in enumerate(metas) if m["seed"] not in seen]
-    with PairWriter(pairs_root) as w:
-        rep = pairs_from_demos((store[i] for i in new), w, source=source_name(task), on_error="skip")
-    atomic_write_text(done_file, json.dumps(sorted(seen | {m["seed"] for m in metas})))
-    return {"episodes": len(metas), "new_pairs": rep.imported, "skipped_steps": rep.skipped,
+def converted_seeds(pairs_root: str | os.PathLike, task: str) -> set[int]:
+    """Seeds of ``task`` whose episodes already have their pairs in ``pairs_root``."""
+    seen = set()
+    legacy = Path(pairs_root) / "sim_episodes" / f"{task}.json"
+    if legacy.is_file():
+        seen |= set(json.loads(legacy.read_text()))
+    for origin in shard_origins(pairs_root):
+        if origin.get("task") == task:
+            seen |= set(origin.get("seeds", []))
+    return seen
+
+
+def sim_pairs_task(pairs_root: str, demo_root: str, task: str, split: str, mode: str, seeds: list[int]) -> dict:
+    """One task: roll out ``seeds`` of ``task`` and write the pairs of its unconverted episodes as
+    one shard (the shard is the unit that is on disk or not). Returns its report."""
+    store = DemoStore(Path(demo_root) / task)
+    added, unbuildable = rollout_demos(task, store, seeds, split, mode)
+    done = converted_seeds(pairs_root, task)
+    new_seeds = sorted(s for s in store.seeds() & {int(s) for s in seeds} if s not in done)
+    with PairWriter(pairs_root, shard_size=1 << 30, origin={"task": task, "seeds": new_seeds}) as w:
+        rep = pairs_from_demos(store.by_seed(new_seeds), w, source=source_name(task), on_error="skip")
+    return {"task": task, "rolled_out": added, "new_pairs": rep.imported, "skipped_steps": rep.skipped,
             "unbuildable_seeds": unbuildable}
 
 
-def _task_pairs_star(args) -> tuple[str, dict]:
-    return args[2], _task_pairs(*args)
-
-
 def generate_sim_pairs(pairs_root: str | os.PathLike, demo_root: str | os.PathLike, episodes: dict[str, int],
-                       seed: int = 0, split: str = "train", mode: str = "seen", workers: int = 1) -> dict:
+                       seed: int = 0, split: str = "train", mode: str = "seen", workers: int = 1,
+                       executor: Executor | None = None, seeds_per_task: int = 25) -> dict:
     """Roll out ``episodes[task]`` oracle demos per task (seeds ``seed, seed+1, ...``) and write
     their sub-goal pairs to ``pairs_root``; returns ``{task: {"episodes", "new_pairs", ...}}``.
-    ``workers > 1`` runs the tasks in that many processes (the output does not depend on it)."""
-    pairs_root, demo_root = Path(pairs_root), Path(demo_root)
-    (pairs_root / "sim_episodes").mkdir(parents=True, exist_ok=True)
-    jobs = [(pairs_root, demo_root, task, int(n), seed, split, mode) for task, n in episodes.items()]
-    if workers <= 1 or len(jobs) <= 1:
-        return dict(_task_pairs_star(j) for j in jobs)
-    jobs.sort(key=lambda j: -j[3])  # longest first
-    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-        done = dict(pool.imap_unordered(_task_pairs_star, jobs))
-    return {task: done[task] for task in episodes}
+    ``executor`` (default: ``workers`` local processes) runs tasks of ``seeds_per_task`` seeds; the
+    output does not depend on it."""
+    pairs_root, demo_root = Path(pairs_root).absolute(), Path(demo_root).absolute()
+    pairs_root.mkdir(parents=True, exist_ok=True)
+    ex = executor or Executor(workers=workers, progress=True)
+    tasks = [(str(pairs_root), str(demo_root), task, split, mode, chunk)
+             for task, n in episodes.items() for chunk in seed_chunks(range(seed, seed + int(n)), seeds_per_task)]
+    reports = run_tasks(sim_pairs_task, tasks, ex, desc="simulator pairs")
+    close_cached_env()  # the environment of tasks run in this process
+    out = {}
+    for task in episodes:
+        mine = [r for r in reports if r["task"] == task]
+        out[task] = {"episodes": len(DemoStore(demo_root / task)), "new_pairs": sum(r["new_pairs"] for r in mine),
+                     "skipped_steps": sum(r["skipped_steps"] for r in mine),
+                     "unbuildable_seeds": sorted(s for r in mine for s in r["unbuildable_seeds"])}
+    return out

@@ -21,6 +21,13 @@ demos:
   seed: 0
   noise: 0.05                # expert action noise std
   r3m_root: null             # local copy of R3M's final_paths_multiview_rb_200: imported instead of generated
+  executor: local            # who runs the expert rollouts: local (workers processes) | ray (lavaman_rl.data.executors)
+  workers: 1                 # local processes; with executor=ray and no address, the CPUs of the local Ray instance
+  seeds_per_task: 5          # seeds per task (the unit that is run, retried and skipped on a rerun)
+  ray:
+    address: null            # null: start Ray on this machine; auto: join the cluster of this node
+    max_retries: 3
+    cpus_per_task: 1
 
 pretrain:                    # quick `tiny` goal-image pretraining on kitchen (start, goal, instruction) pairs
   preset: tiny

@@ -21,7 +21,13 @@ data:
   generate:          # simulator pairs: one pair per completed sub-goal of an oracle demonstration
     seed: 0
     heldout_seed: 100000
-    workers: 1       # processes for the simulator rollouts (one task per process)
+    workers: 1       # local processes for the simulator rollouts
+    executor: local  # local (workers processes) | ray (lavaman_rl.data.executors)
+    seeds_per_task: 25  # seeds per task (the unit that is run, retried and skipped on a rerun)
+    ray:
+      address: null  # null: start Ray on this machine; auto: join the cluster of this node
+      max_retries: 3
+      cpus_per_task: 1
     train: {put-block-in-bowl: 600, stack-block-pyramid-seq: 200, packing-seen-objects-seq: 30}  # ~2,170 pairs, ~3 min
     heldout: {put-block-in-bowl: 10, stack-block-pyramid-seq: 5, packing-seen-objects-seq: 2}
     heldout_inter: {}  # OOPP held-out classes (val split), e.g. {packing-objects-inter-seq: 200}
