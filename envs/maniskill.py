@@ -7,9 +7,17 @@ exposes the project's keys:
 - ``("observation", "image")`` uint8 ``[3, H, W]`` from the task's ``base_camera`` (``pixels=True``),
 - ``("observation", "state")`` float32 ``[S]``: robot qpos, qvel and the task's extra state, flattened,
 - ``"language_instruction"``: the task's instruction,
-- ``"action"`` float32 ``[A]`` in ``[-1, 1]`` (the controller's normalised action; ``pd_joint_pos`` by
-  default, which the motion planner needs), ``reward``, ``done``/``terminated``/``truncated`` and
-  ``success`` (``[1]`` bools). Episodes are truncated after the task's registered ``max_steps``.
+- ``"action"`` float32 ``[A]``, the controller's action within the action spec's bounds. With
+  ``pd_joint_pos`` (the default, which the motion planner needs) ``A = 8``: the 7 arm-joint position
+  targets in radians (absolute, within the joint limits; ManiSkill does not clip them) and the gripper
+  in ``[-1, 1]`` (1 open, -1 closed),
+- ``reward``, ``done``/``terminated``/``truncated`` and ``success`` (``[1]`` bools). Episodes are
+  truncated after the task's registered ``max_steps`` (or ``max_steps=``).
+
+Motion-planned demonstrations (:meth:`ManiSkillEnv.plan_demo`): a planner failure (the solution gives
+up, the episode ends unsolved, or mplib raises its ``RuntimeError`` for a path it cannot plan or
+time-parameterise) is a failed demo (``None``, the reason in ``env.last_plan_status``); any other
+exception propagates.
 
 Needs a Vulkan device even without pixels (Debian: Mesa >= 23 lavapipe, see scripts/setup_system.sh);
 ``render_backend="cpu"`` is used. Tasks that download assets are not listed.
@@ -17,7 +25,10 @@ Needs a Vulkan device even without pixels (Debian: Mesa >= 23 lavapipe, see scri
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import traceback
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -74,6 +85,7 @@ class ManiSkillEnv(EnvBase):
                              max_episode_steps=None)
         self.image_size = (int(h), int(w))
         self._next_seed, self._t = 0, 0
+        self.last_plan_status: str | None = None  # outcome of the last plan_demo
         obs, _ = self._gym.reset(seed=0)
         self._make_spec(self._gym.unwrapped.single_action_space, _flat_state(obs).numel())
 
@@ -135,7 +147,8 @@ class ManiSkillEnv(EnvBase):
     def plan_demo(self, seed: int) -> TensorDict | None:
         """Solves scene ``seed`` with ManiSkill's motion-planning solution for the task (mplib; needs
         ``control_mode="pd_joint_pos"``). Returns the steps ``[T]`` (observation, action, reward,
-        success) or None when the planner fails or the episode does not succeed."""
+        success) or None when the planner fails or the episode does not succeed (why: the string
+        ``self.last_plan_status``). Exceptions other than the planner's own failures propagate."""
         from mani_skill.examples.motionplanning.panda import solutions
 
         solve = getattr(solutions, "solve" + self.task.split("-")[0], None)
@@ -144,11 +157,36 @@ class ManiSkillEnv(EnvBase):
         recorder = _Recorder(self._gym, self)
         try:
             res = solve(recorder, seed=int(seed), debug=False, vis=False)
-        except Exception:  # the planner raises on unreachable grasps: a failed demo, like res == -1
+        except RuntimeError as e:
+            if not raised_by_planner(e):
+                raise
+            self.last_plan_status = f"planner failed: {e}"
             return None
-        if isinstance(res, int) or not recorder.steps or not bool(recorder.steps[-1][keys.SUCCESS]):
-            return None
-        return torch.stack(recorder.steps)
+        if isinstance(res, int):
+            self.last_plan_status = "planner failed: no plan to a target pose"
+        elif not recorder.steps or not bool(recorder.steps[-1][keys.SUCCESS]):
+            self.last_plan_status = "planned episode did not succeed"
+        else:
+            self.last_plan_status = "solved"
+            return torch.stack(recorder.steps)
+        return None
+
+
+_PLANNER_PACKAGES = ("mplib", "toppra")
+
+
+def raised_by_planner(exc: BaseException) -> bool:
+    """True for a ``RuntimeError`` raised inside the motion planner (mplib, or toppra, which mplib uses
+    for time parameterisation): mplib's way of saying a path cannot be planned or timed (e.g. "Fail to
+    parameterize path"). Anything else (a TypeError from an API mismatch, an error in the env or the
+    recorder) is not a planner failure."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not isinstance(exc, RuntimeError) or not frames:
+        return False
+    roots = [Path(spec.origin).resolve().parent for spec in map(importlib.util.find_spec, _PLANNER_PACKAGES)
+             if spec is not None and spec.origin]
+    inner = Path(frames[-1].filename).resolve()
+    return any(inner.is_relative_to(r) for r in roots)
 
 
 class _Recorder:

@@ -7,6 +7,11 @@ dropped, paper appendix "Franka Kitchen") without gradients, and writes the pool
 ``("lavaman", "embedding")`` float32 ``[*B, E]`` with ``E = model.config.width``. It plays the role of
 TorchRL's ``R3MTransform`` / ``VIPTransform``.
 
+Image size: by default the images reach the backbone as they come (its sin-cos position grid is
+interpolated to any size divisible by the patch size). ``image_size=(H, W)`` resizes them first
+(bilinear, antialiased, :func:`lavaman_rl.images.resize_uint8`), e.g. to the size the backbone was
+pretrained at (``model.config.image_size``) when an env renders another size.
+
 Pooling: ``"mean"`` averages the fused image tokens over the N patches (the image tokens after
 bi-directional fusion carry the language conditioning); ``"mean_max"`` concatenates the mean and
 the max over patches (``E = 2 × width``).
@@ -20,6 +25,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from lavaman_rl import keys
+from lavaman_rl.images import resize_uint8
 from lavaman_rl.modules import encoder_fusion
 from lavaman_rl.modules.text import instructions_from
 
@@ -48,10 +54,12 @@ class LavaManTransform(Transform):
         pool: ``"mean"`` or ``"mean_max"`` over the fused patch tokens.
         batch_size: images per backbone call (bounds memory when transforming a whole dataset).
         del_image: drop the image from the output (saves memory in replay buffers).
+        image_size: ``(H, W)`` the images are resized to before the backbone; None (default): as they
+            come.
     """
 
     def __init__(self, model, in_keys=None, out_keys=None, pool: str = "mean",
-                 batch_size: int = 64, del_image: bool = False):
+                 batch_size: int = 64, del_image: bool = False, image_size: tuple[int, int] | None = None):
         in_keys = [keys.OBS_IMAGE] if in_keys is None else list(in_keys)
         out_keys = [keys.EMBEDDING] if out_keys is None else list(out_keys)
         if len(in_keys) != 1 or len(out_keys) != 1:
@@ -66,6 +74,13 @@ class LavaManTransform(Transform):
         self.pool = pool
         self.batch_size = int(batch_size)
         self.del_image = bool(del_image)
+        if image_size is not None:
+            image_size = tuple(int(v) for v in image_size)
+            patch = int(model.config.patch_size)
+            if len(image_size) != 2 or min(image_size) < patch or any(v % patch for v in image_size):
+                raise ValueError(f"image_size: expected (H, W), both positive multiples of the patch size {patch}, "
+                                 f"got {image_size}")
+        self.image_size = image_size
         width = int(model.config.width)
         self.embedding_dim = width * (2 if pool == "mean_max" else 1)
 
@@ -76,14 +91,14 @@ class LavaManTransform(Transform):
 
     @torch.no_grad()
     def embed(self, images: torch.Tensor, instructions: list[str]) -> torch.Tensor:
-        """uint8 ``[B, 3, H, W]`` + B strings → float32 ``[B, E]``."""
+        """uint8 ``[B, 3, H, W]`` + B strings → float32 ``[B, E]`` (images resized to ``image_size`` if set)."""
         if images.dtype != torch.uint8 or images.dim() != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected uint8 [B, 3, H, W], got {images.dtype} {list(images.shape)}")
         if len(instructions) != images.shape[0]:
             raise ValueError(f"instructions: expected {images.shape[0]} strings, got {len(instructions)}")
         out = []
         for i in range(0, images.shape[0], self.batch_size):
-            img = images[i : i + self.batch_size]
+            img = resize_uint8(images[i : i + self.batch_size], self.image_size)
             td = TensorDict({keys.OBS_IMAGE: img, keys.INSTRUCTION: instructions[i : i + self.batch_size]},
                             batch_size=[img.shape[0]])
             fused = self.backbone(td).get(keys.FUSED)

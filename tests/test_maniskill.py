@@ -1,4 +1,5 @@
-"""ManiSkill3 wrapper: specs, determinism, bad input, motion-planned demonstrations and their pairs."""
+"""ManiSkill3 wrapper: specs, determinism, bad input, motion-planned demonstrations and their pairs, planner
+failures vs other exceptions, ParallelEnv and collectors."""
 
 import json
 
@@ -84,3 +85,66 @@ def test_motion_planned_demos_and_pairs(tmp_path):
     assert again["n_saved"] == 1
     assert [json.loads(x)["seed"] for x in (tmp_path / "attempts.jsonl").read_text().splitlines()] == tried
     assert len(PairDataset(tmp_path / "pairs")) == 1  # pairs rebuilt, not appended twice
+
+
+# -- planner failures vs other exceptions -------------------------------------------------------------
+def test_planner_failure_is_a_failed_demo(monkeypatch):
+    """mplib's own RuntimeError (here: TOPP cannot time the path) is a failed demo, named in last_plan_status."""
+    import toppra.algorithm
+
+    monkeypatch.setattr(toppra.algorithm.TOPPRA, "compute_trajectory", lambda self, *a, **k: None)
+    e = ManiSkillEnv("PickCube-v1", pixels=False)
+    try:
+        assert e.plan_demo(0) is None
+        assert e.last_plan_status.startswith("planner failed") and "parameterize" in e.last_plan_status
+    finally:
+        e.close()
+
+
+@pytest.mark.parametrize("exc", [ValueError("recorder broke"), RuntimeError("env broke")])
+def test_non_planner_exception_propagates(monkeypatch, exc):
+    """Exceptions not raised by the planner (even RuntimeErrors from elsewhere) are not failed demos."""
+    from mani_skill.examples.motionplanning.panda import solutions
+
+    def solve(env, seed=None, debug=False, vis=False):
+        env.reset(seed=seed)
+        raise exc
+
+    monkeypatch.setattr(solutions, "solvePickCube", solve)
+    e = ManiSkillEnv("PickCube-v1", pixels=False)
+    try:
+        with pytest.raises(type(exc), match=str(exc)):
+            e.plan_demo(0)
+    finally:
+        e.close()
+
+
+# -- TorchRL batched envs and collectors --------------------------------------------------------------
+@pytest.mark.slow
+def test_parallel_env_and_collector():
+    """Two workers under ParallelEnv, then a Collector over them: batched specs, per-worker seeds, resets
+    after truncation, the instruction carried along."""
+    import functools
+
+    from torchrl.collectors import Collector
+    from torchrl.envs import ParallelEnv
+
+    make = functools.partial(ManiSkillEnv, "PushCube-v1", pixels=True, image_size=(32, 32), max_steps=3)
+    penv = ParallelEnv(2, make)
+    try:
+        check_env_specs(penv)
+        penv.set_seed(5)
+        td = penv.reset()
+        assert td[keys.OBS_IMAGE].shape == (2, 3, 32, 32)
+        assert not torch.equal(td[keys.OBS_STATE][0], td[keys.OBS_STATE][1])  # workers build different scenes
+        assert list(td[keys.INSTRUCTION]) == [TASKS["PushCube-v1"][0]] * 2
+        col = Collector(penv, policy=None, frames_per_batch=8, total_frames=16)
+        batches = list(col)
+        col.shutdown()
+        assert len(batches) == 2 and all(b.batch_size == (2, 4) for b in batches)
+        trunc = torch.cat([b["next", keys.TRUNCATED].squeeze(-1) for b in batches], dim=1)
+        assert trunc.sum(dim=1).tolist() == [2, 2]  # 8 steps per worker, truncated at steps 3 and 6
+        assert batches[0][keys.OBS_IMAGE].dtype == torch.uint8
+    finally:
+        if not penv.is_closed:
+            penv.close()

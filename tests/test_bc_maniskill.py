@@ -1,0 +1,185 @@
+"""ManiSkill behaviour cloning (recipes/bc_maniskill.py): success aggregation with intervals, the transform's
+resize option, BC on planner demos the test makes itself, the rollout evaluator telling a good policy from a
+bad one, and (slow) the recipe end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from lavaman_rl import keys
+from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, success_summary, summarise_tasks
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "recipes"))
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    from lavaman_rl.modules import make_lavaman
+
+    torch.manual_seed(0)
+    return make_lavaman("tiny", "minilm", (64, 32)).eval()
+
+
+def test_success_aggregation():
+    s = success_summary([1, 1, 0, 0])
+    assert s["success"] == 50.0 and s["episodes"] == 4 and s["outcomes"] == [1, 1, 0, 0]
+    lo, hi = s["interval"]
+    assert 0.0 <= lo < 50.0 < hi <= 100.0
+    assert success_summary([True] * 5)["interval"] == [100.0, 100.0]
+    assert success_summary([torch.tensor(True), torch.tensor(False)])["success"] == 50.0
+    # a wider sample gives a narrower interval around the same rate
+    wide = success_summary([1, 0] * 50)["interval"]
+    assert wide[1] - wide[0] < hi - lo
+    res = summarise_tasks({"a": [1, 1, 1, 1], "b": [0, 0, 0, 1]})
+    assert res["a"]["success"] == 100.0 and res["b"]["success"] == 25.0
+    assert res["average"]["success"] == 62.5 and res["average"]["n_tasks"] == 2
+    assert res["average"]["interval"][0] <= 62.5 <= res["average"]["interval"][1]
+    lift = success_lift({"a": [1] * 6, "b": [1] * 6}, {"a": [0] * 6, "b": [1] * 6, "c": [0]})
+    assert lift["delta"] == 50.0 and lift["tasks"] == ["a", "b"] and lift["delta_interval"] == [50.0, 50.0]
+    with pytest.raises(ValueError, match="outcomes: expected at least one"):
+        success_summary([])
+    with pytest.raises(ValueError, match="outcomes of 'b'.*0/1"):
+        summarise_tasks({"a": [1], "b": [2]})
+    with pytest.raises(ValueError, match="share no task"):
+        success_lift({"a": [1]}, {"b": [0]})
+
+
+def test_recipe_summary_and_table():
+    from bc_maniskill import results_table, summarise
+
+    def run(b, t, s, outcomes):
+        return {"backbone": b, "task": t, "seed": s, "evals": [{"outcomes": [0]}, {"outcomes": outcomes}]}
+
+    runs = [run("pre", "PickCube-v1", 0, [1, 1]), run("pre", "PickCube-v1", 1, [1, 0]),
+            run("pre", "PushCube-v1", 0, [0, 0, 0]),
+            run("rand", "PickCube-v1", 0, [0, 0]), run("rand", "PickCube-v1", 1, [0, 1]), run("rand", "PushCube-v1", 0, [0, 0, 0])]
+    summary = summarise(runs)  # final evaluations only; a task pools its BC seeds' episodes
+    pre = summary["per_backbone"]["pre"]
+    assert pre["PickCube-v1"]["success"] == 75.0 and pre["PickCube-v1"]["episodes"] == 4
+    assert pre["average"]["success"] == 37.5
+    assert summary["lift"]["of"] == "pre" and summary["lift"]["delta"] == 25.0
+    assert summary["lift"]["per_task"]["PushCube-v1"]["delta"] == 0.0
+    table = results_table(summary, ["PickCube-v1", "PushCube-v1"])
+    assert "| pre | 75.0 [" in table and "lift: pre − rand" in table and "PickCube" in table
+
+
+def test_transform_resize_option(tiny):
+    from lavaman_rl.images import resize_uint8
+    from lavaman_rl.transforms import LavaManTransform
+
+    imgs = torch.randint(0, 255, (3, 3, 48, 48), dtype=torch.uint8)
+    text = ["pick up the red cube"] * 3
+    resized = LavaManTransform(tiny, image_size=(64, 32)).embed(imgs, text)
+    assert torch.allclose(resized, LavaManTransform(tiny).embed(resize_uint8(imgs, (64, 32)), text))
+    assert not torch.allclose(resized, LavaManTransform(tiny).embed(imgs, text))  # native 48 x 48: another grid
+    with pytest.raises(ValueError, match="image_size.*patch size 16"):
+        LavaManTransform(tiny, image_size=(40, 32))
+
+
+class _Replay(nn.Module):
+    """Plays back a fixed action sequence ``[T, A]``, one row per call (then repeats the last)."""
+
+    def __init__(self, actions: torch.Tensor):
+        super().__init__()
+        self.actions, self.t = actions, 0
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        a = self.actions[min(self.t, len(self.actions) - 1)]
+        self.t += 1
+        return a.to(state.dtype)
+
+
+class _Hold(nn.Module):
+    """Holds the arm where it is (the qpos at the front of the state), gripper open."""
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return torch.cat([state[..., :7], torch.ones_like(state[..., :1])], dim=-1)
+
+
+def test_bc_and_evaluation_on_planned_demos(tiny):
+    """A planner demo of PushCube: BC's loss falls on a fixed batch of its frozen features; the evaluator
+    scores the demo's own actions on its scene as a success and holding still as a failure (the rollouts
+    with the feature transform run in the slow end-to-end test)."""
+    from functools import partial
+
+    from bc_maniskill import bc_dataset, check_actions
+
+    from lavaman_rl.envs.maniskill import ManiSkillEnv
+    from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
+    from lavaman_rl.train.bc import BCConfig, train_bc
+    from lavaman_rl.transforms import LavaManTransform
+
+    torch.set_num_threads(1)
+    env = ManiSkillEnv("PushCube-v1", pixels=True, image_size=(32, 32))
+    try:
+        steps = env.plan_demo(0)
+        assert steps is not None, env.last_plan_status
+    finally:
+        env.close()
+    T = steps.batch_size[0]
+    transform = LavaManTransform(tiny, image_size=(64, 32))
+    meta = {"seed": 0, "instruction": env.instruction}
+    data = bc_dataset([(steps, meta)], transform)
+    assert data[keys.EMBEDDING].shape == (T, tiny.config.width) and data[keys.ACTION].shape == (T, 8)
+
+    torch.manual_seed(0)
+    policy = make_mlp_policy(tiny.config.width, state_dim=data[keys.OBS_STATE].shape[-1], action_dim=8)
+    batch = data[:32]
+
+    def mse():
+        policy.eval()
+        with torch.no_grad():
+            return torch.nn.functional.mse_loss(policy(batch.exclude(keys.ACTION))[keys.ACTION], batch[keys.ACTION]).item()
+
+    before = mse()
+    train_bc(policy, batch, BCConfig(steps=150, batch_size=32, eval_every=150))
+    assert mse() < 0.2 * before
+
+    make = partial(ManiSkillEnv, "PushCube-v1", pixels=False, max_steps=T + 10)  # the policies need no pixels
+    ev = RolloutEvaluator(make, None, max_steps=T + 10)
+    try:
+        check_actions(data, ev.env)
+        replay = TensorDictModule(_Replay(steps[keys.ACTION]), in_keys=[keys.OBS_STATE], out_keys=[keys.ACTION])
+        seen = []
+        good = ev.evaluate(replay, 1, seed=0, on_episode=lambda i, td: seen.append(td))
+        assert good["success"] == 100.0 and good["outcomes"] == [1] and good["lengths"][0] <= T
+        assert seen[0].batch_size[0] == good["lengths"][0] and bool(seen[0]["next", keys.SUCCESS][-1])
+        hold = TensorDictModule(_Hold(), in_keys=[keys.OBS_STATE], out_keys=[keys.ACTION])
+        bad = ev.evaluate(hold, 1, seed=0)
+        assert bad["success"] == 0.0 and bad["lengths"] == [T + 10]
+        with pytest.raises(ValueError, match="components"):
+            check_actions(data.set(keys.ACTION, data[keys.ACTION][:, :7]), ev.env)
+    finally:
+        ev.close()
+
+
+@pytest.mark.slow
+def test_recipe_end_to_end(tmp_path):
+    from lavaman_rl.viz.rerun_log import entities
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "recipes" / "bc_maniskill.py"), f"out={out}", "tasks=[PushCube-v1]",
+           "demos.per_task=1", "image_size=[32,32]", "bc.steps=20", "bc.eval_every=20", "eval.episodes=2",
+           "eval.record=1", "eval.max_steps=20", "threads=1"]
+    subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["runs"]) == 2 and res["planner"]["PushCube-v1"]["saved"] == 1
+    per = res["summary"]["per_backbone"]
+    assert set(per) == {"LaVA-Man tiny-tabletop", "random init"} and per["random init"]["PushCube-v1"]["episodes"] == 2
+    assert res["backbone_image_size"] == [160, 80]
+    assert (out / "success.png").is_file() and "lift" in (out / "table.md").read_text()
+    ents = entities(out / "rollouts.rrd")
+    assert {"/random_init/PushCube-v1/seed0/ep0/base_camera", "/random_init/PushCube-v1/seed0/ep0/success"} <= ents
+    # a rerun reuses the demos and the runs
+    subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
+    again = json.loads((out / "results.json").read_text())
+    assert again["summary"] == res["summary"] and again["planner"]["PushCube-v1"]["tried"] == res["planner"]["PushCube-v1"]["tried"]
