@@ -20,7 +20,8 @@ from torchrl.envs import TransformedEnv
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write
 from lavaman_rl.envs.kitchen import VIEWS, KitchenEnv, image_key
-from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift
+from lavaman_rl.evaluate.rollouts import success_lift, summarise_tasks
+from lavaman_rl.evaluate.tables import format_score
 from lavaman_rl.transforms import LavaManTransform
 
 __all__ = ["KitchenEvaluator", "PAPER_TABLE_3B", "TABLE_COLUMNS", "backbone_lift", "episode_groups", "kitchen_table",
@@ -149,23 +150,22 @@ def summarise_runs(runs: list[dict]) -> dict:
             per["average"] = sum(per.values()) / len(per)
             b[kind] = per
         if all("outcomes" in r["evals"][-1] for r in runs if r["backbone"] == name):
-            eps = episode_groups(runs, name)
-            b["final_interval"] = {t: list(bootstrap_interval(v)) for t, v in eps.items()}
-            b["final_interval"]["average"] = list(average_interval(list(eps.values())))
-            b["n_episodes"] = {t: len(v) for t, v in eps.items()}
+            per_task = summarise_tasks(episode_groups(runs, name))
+            b["final_interval"] = {t: v["interval"] for t, v in per_task.items()}
+            b["n_episodes"] = {t: v["episodes"] for t, v in per_task.items() if t != "average"}
     return out
 
 
-def episode_groups(runs: list[dict], backbone: str) -> dict[str, list[float]]:
-    """``{task: [100 · success of every episode of the final evaluation, all views × seeds]}`` of one backbone."""
-    groups: dict[str, list[float]] = {}
+def episode_groups(runs: list[dict], backbone: str) -> dict[str, list[int]]:
+    """``{task: [0/1 success of every episode of the final evaluation, all views × seeds]}`` of one backbone."""
+    groups: dict[str, list[int]] = {}
     for r in runs:
         if r["backbone"] == backbone:
             outcomes = r["evals"][-1].get("outcomes")
             if outcomes is None:
                 raise ValueError(f"run {backbone}/{r['task']}/{r['view']}/{r['seed']}: its final evaluation has no "
                                  "per-episode outcomes (rerun it)")
-            groups.setdefault(r["task"], []).extend(100.0 * o for o in outcomes)
+            groups.setdefault(r["task"], []).extend(outcomes)
     return groups
 
 
@@ -174,11 +174,11 @@ def backbone_lift(runs: list[dict], a: str, b: str) -> dict:
     per_task: {task: {delta, delta_interval}}}`` (95 % bootstrap of the difference, episodes resampled
     within task)."""
     ga, gb = episode_groups(runs, a), episode_groups(runs, b)
-    tasks = [t for t in ga if t in gb]
-    if not tasks:
-        raise ValueError(f"backbones {a!r} and {b!r} share no task with per-episode outcomes")
-    res = lift([ga[t] for t in tasks], [gb[t] for t in tasks])
-    res["per_task"] = {t: lift([ga[t]], [gb[t]]) for t in tasks}
+    res = success_lift(ga, gb)
+    res["per_task"] = {}
+    for t in res.pop("tasks"):
+        one = success_lift({t: ga[t]}, {t: gb[t]})
+        res["per_task"][t] = {"delta": one["delta"], "delta_interval": one["delta_interval"]}
     return res
 
 

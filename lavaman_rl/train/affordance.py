@@ -350,6 +350,7 @@ def finetune(
     if step >= cfg.steps:
         return model
     model.train()
+    with_goal = cfg.goal_loss > 0
     bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, dynamic_ncols=True)
     t0 = time.time()
     with open(metrics_path, "a") as mf:
@@ -357,7 +358,6 @@ def finetune(
             for g in opt.param_groups:
                 g["lr"] = g["base_lr"] * lr_factor(step)
             idx = torch.randint(len(data), (cfg.batch_size,), generator=gen).tolist()
-            with_goal = cfg.goal_loss > 0
             td = data.batch(idx, goal=with_goal)
             if cfg.augment:
                 augment_demo_batch(td, cfg.max_angle, cfg.max_shift, gen)
