@@ -7,11 +7,8 @@ from __future__ import annotations
 import os
 import signal
 import sys
-import threading
-import time
 from pathlib import Path
 
-import psutil
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -61,33 +58,16 @@ def pair_rows(root) -> list[tuple]:
     return sorted(rows)
 
 
-class Killer(threading.Thread):
-    """SIGKILLs the workers ``candidates()`` (pids) once ``store`` holds an episode: the task that
-    stored it is then mid-way (it has a seed left)."""
-
-    def __init__(self, store: Path, candidates):
-        super().__init__(daemon=True)
-        self.store, self.candidates, self.killed, self.stop = store, candidates, [], False
-
-    def run(self):
-        while not self.stop and not self.killed:
-            if self.store.is_dir() and len(DemoStore(self.store)) >= 1:
-                for pid in self.candidates():
-                    os.kill(pid, signal.SIGKILL)
-                    self.killed.append(pid)
-            time.sleep(0.1)
-
-
-def pool_workers() -> list[int]:
-    """This process's spawned pool workers."""
-    return [c.pid for c in psutil.Process().children(recursive=True)
-            if "spawn_main" in " ".join(c.cmdline())]
-
-
-def ray_workers(name: str):
-    """Ray worker processes running a task of function ``name`` (Ray titles them ``ray::<name>``)."""
-    return lambda: [p.info["pid"] for p in psutil.process_iter(["pid", "cmdline"])
-                    if " ".join(p.info["cmdline"] or []).startswith(f"ray::{name}")]
+def _dies_after_first_seed(root: str, task: str, split: str, mode: str, seeds: list[int]) -> list[dict]:
+    """``tabletop_demo_task``, except that the first task to run (the one that creates the file
+    ``killed`` beside ``root``) stores its first seed and then SIGKILLs its own process, mid-task."""
+    marker = Path(root).parent / "killed"
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL))
+    except FileExistsError:
+        return tabletop_demo_task(root, task, split, mode, seeds)
+    tabletop_demo_task(root, task, split, mode, seeds[:1])
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _quota(root):
@@ -106,12 +86,10 @@ def reference(tmp_path_factory):
 # ------------------------------------------------------------------------------ local processes
 def test_local_worker_killed_mid_task_loses_and_duplicates_nothing(reference, tmp_path):
     root = tmp_path / "demos"
-    killer = Killer(root, pool_workers)
-    killer.start()
-    recs = fill_quotas(tabletop_demo_task, _quota(root), Executor(workers=2, max_retries=2, progress=False),
-                       seeds_per_task=2)
-    killer.stop = True
-    assert killer.killed  # the workers died mid-run ...
+    marker = tmp_path / "killed"
+    recs = fill_quotas(_dies_after_first_seed, _quota(root),
+                       Executor(workers=2, max_retries=2, progress=False), seeds_per_task=2)
+    assert marker.exists()  # a worker died mid-task ...
     assert any(r.get("stored_before") for r in recs[TASK])  # ... and its task was run again
     assert sorted(r["seed"] for r in recs[TASK]) == SEEDS and all(r["saved"] for r in recs[TASK])
     assert_same_stores(root, reference)
@@ -169,7 +147,9 @@ def test_recipe_options_and_missing_ray(monkeypatch):
 @pytest.fixture(scope="module")
 def ray_local():
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # the workers import this module's task functions (``_dies_after_first_seed``) by name
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(Path(__file__).parent)}})
     yield ray
     ray.shutdown()
 
@@ -212,12 +192,10 @@ def test_ray_pairs_equal_local_and_rerun_adds_nothing(ray_local, tmp_path):
 @pytest.mark.slow
 def test_ray_worker_killed_mid_task_is_retried(ray_local, reference, tmp_path):
     root = tmp_path / "demos"
-    killer = Killer(root, ray_workers("tabletop_demo_task"))
-    killer.start()
-    recs = fill_quotas(tabletop_demo_task, _quota(root), Executor(backend="ray", max_retries=2, progress=False),
-                       seeds_per_task=2)
-    killer.stop = True
-    assert killer.killed
+    marker = tmp_path / "killed"
+    recs = fill_quotas(_dies_after_first_seed, _quota(root),
+                       Executor(backend="ray", max_retries=2, progress=False), seeds_per_task=2)
+    assert marker.exists()
     assert any(r.get("stored_before") for r in recs[TASK])  # the killed task ran again and skipped its stored seeds
     assert sorted(r["seed"] for r in recs[TASK]) == SEEDS
     assert_same_stores(root, reference)
