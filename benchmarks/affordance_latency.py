@@ -25,7 +25,7 @@ from tensordict import TensorDict
 
 
 from lavaman_rl import keys
-from lavaman_rl.evaluate.agent import AffordancePolicy
+from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.train.affordance import build_model
 
 CONFIGS = {

@@ -25,7 +25,7 @@ import torch
 
 
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.evaluate.agent import AffordancePolicy
+from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.evaluate.tables import bootstrap_interval, task_names
 from lavaman_rl.evaluate.tabletop import run_episode, split_episode_scores
 from lavaman_rl.modules.heads.affordance import load_affordance

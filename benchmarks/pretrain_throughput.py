@@ -23,7 +23,8 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.modules import make_lavaman
-from lavaman_rl.train.pretrain import make_batch, param_groups
+from lavaman_rl.data.pairs import make_batch
+from lavaman_rl.train.pretrain import param_groups
 
 REFERENCE_SAMPLES_PER_S = (1.1, 1.5)  # measured fp32 on this machine type (see docs/pretraining.md)
 

@@ -9,11 +9,11 @@ tabletop fine-tuning.
     python recipes/ablations.py dry_run=true                      # the plan only (out/plan.json)
 
 Every variant is the pretraining recipe's config (``pretrain.config`` composed with
-``pretrain.overrides``) with one switch changed (``lavaman_rl.evaluate.ablations.fig6_variants``),
+``pretrain.overrides``) with one switch changed (``lavaman_rl.studies.ablations.fig6_variants``),
 mapped onto ``PretrainConfig`` by that recipe's ``pretrain_config`` and trained by
 ``lavaman_rl.train.pretrain.pretrain`` on the shared pair set in ``out/data`` (generated once by that
 recipe's ``simulator_pairs`` when ``data.pairs`` is null). Then its model is scored on the held-out
-pairs and fine-tuned per ``finetune.tasks`` (``lavaman_rl.evaluate.data_efficiency.run_cell``).
+pairs and fine-tuned per ``finetune.tasks`` (``lavaman_rl.studies.data_efficiency.run_cell``).
 Variants share ``out``: the jobs of a sweep take turns building the shared data (a file lock), each
 writes only ``out/variants/<name>`` and its fine-tuning cells, and ``aggregate_only=true`` collects them.
 A rerun skips finished variants and resumes unfinished ones.
@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.evaluate.ablations import (BASE, FinetuneSpec, PretextSpec, Study, Variant, aggregate, config_diff,
+from lavaman_rl.studies.ablations import (BASE, FinetuneSpec, PretextSpec, Study, Variant, aggregate, config_diff,
                                            exclusive, fig6_variants, read_variant, run_variant, select_variants,
                                            switches, variant_config, write_outputs)
 

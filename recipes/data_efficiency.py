@@ -7,7 +7,7 @@
 
 Every (demo count, backbone, task) cell fine-tunes on the first n demos of the task with the same
 steps, seed and checkpoints, chooses its checkpoint on ``eval.n_val`` val seeds and reads
-``eval.n_test`` test seeds once (``lavaman_rl.evaluate.data_efficiency``). Cells run ``workers`` at a
+``eval.n_test`` test seeds once (``lavaman_rl.studies.data_efficiency``). Cells run ``workers`` at a
 time and resume; ``out/results.json``, ``out/table.md`` and ``out/data_efficiency.png`` are rewritten
 after every finished cell.
 """
@@ -23,7 +23,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from lavaman_rl.evaluate.data_efficiency import Cell, aggregate, check_targets, read_cell, run_cell, write_outputs
+from lavaman_rl.studies.data_efficiency import Cell, aggregate, check_targets, read_cell, run_cell, write_outputs
 
 
 def cells_of(cfg: DictConfig) -> list[Cell]:

@@ -44,7 +44,7 @@ def plot_maps(path: Path, plan, color_ref: np.ndarray, height_ref: np.ndarray, t
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lavaman_rl.evaluate.agent import xy_to_pixels
+    from lavaman_rl.workspace import xy_to_pixels
 
     maps = plan.maps
     pix = xy_to_pixels(torch.tensor(np.stack([plan.pick_xyz, plan.place_xyz]))).numpy()

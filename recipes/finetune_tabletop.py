@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.evaluate.tables import markdown_tables
-from lavaman_rl.evaluate.tabletop import finetune_and_evaluate
+from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.affordance import FinetuneConfig
 
 

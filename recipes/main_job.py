@@ -35,7 +35,8 @@ from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.data.importers import pairs_from_demos
 from lavaman_rl.data.pairs import PairWriter
 from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json
-from lavaman_rl.evaluate.tabletop import finetune_and_evaluate, split_episode_scores
+from lavaman_rl.evaluate.tabletop import split_episode_scores
+from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.affordance import FinetuneConfig, read_metrics
 from lavaman_rl.train.pretrain import PretrainConfig, pretrain
 

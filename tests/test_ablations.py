@@ -18,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from lavaman_rl.data.pairs import MixtureSampler, PairDataset, PairWriter
-from lavaman_rl.evaluate.ablations import (AXES, BASE, OOPP_SOURCE, FinetuneSpec, Study, Variant,
+from lavaman_rl.studies.ablations import (AXES, BASE, OOPP_SOURCE, FinetuneSpec, Study, Variant,
                                            aggregate, config_diff, fig6_variants, markdown, plot_series,
                                            run_variant, select_variants, switches, variant_config, write_outputs)
 

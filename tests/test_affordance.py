@@ -10,7 +10,8 @@ from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.envs.tabletop.camera import HEIGHT_PX, WIDTH_PX, pix_to_xyz, xyz_to_pix
-from lavaman_rl.evaluate.agent import AffordancePolicy, pixels_to_xyz, pose_labels, xy_to_pixels
+from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy, pose_labels
+from lavaman_rl.workspace import pixels_to_xyz, xy_to_pixels
 from lavaman_rl.evaluate.tables import markdown_tables, plot_results, summarise, validate_results
 from lavaman_rl.modules.heads.affordance import (
     AffordanceHead,
@@ -164,7 +165,7 @@ def test_bootstrap_interval_covers_the_mean_and_separates_good_from_bad():
 
 def test_finetune_then_evaluate_one_episode(tmp_path):
     from lavaman_rl.data.collect import collect_oracle_demos
-    from lavaman_rl.evaluate.tabletop import finetune_and_evaluate
+    from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
     from lavaman_rl.modules import make_lavaman, save_lavaman
     from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, list_checkpoints, read_metrics
 

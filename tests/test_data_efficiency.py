@@ -5,7 +5,7 @@ import random
 
 import pytest
 
-from lavaman_rl.evaluate.data_efficiency import aggregate, cell_dir, check_targets, markdown, read_cell
+from lavaman_rl.studies.data_efficiency import aggregate, cell_dir, check_targets, markdown, read_cell
 from lavaman_rl.evaluate.tables import average_interval, difference_interval
 
 TASKS = ["put-block-in-bowl", "packing-objects-seq"]

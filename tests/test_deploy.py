@@ -16,7 +16,7 @@ from lavaman_rl.deploy.robot import pick_and_place
 from lavaman_rl.deploy.sim import WORKSPACE_POSE, render_rgbd, sim_cameras
 from lavaman_rl.envs.tabletop import BOUNDS, PIXEL_SIZE, OraclePolicy, TabletopEnv
 from lavaman_rl.envs.tabletop.world import ROBOT_BASE
-from lavaman_rl.evaluate.agent import pixels_to_xyz
+from lavaman_rl.workspace import pixels_to_xyz
 
 torch.set_num_threads(1)
 

@@ -11,7 +11,7 @@ from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.data.pairs import PairDataset, PairWriter, instructions_of
-from lavaman_rl.evaluate import pretext
+from lavaman_rl.core import pretext_metrics as pretext
 from lavaman_rl.modules import GoalImageHead, changed_patches, normalize, patchify
 from lavaman_rl.modules.masking import GoalMasker
 

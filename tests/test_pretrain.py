@@ -11,8 +11,10 @@ import torch.multiprocessing as mp
 from safetensors.torch import load_file
 
 from lavaman_rl.data.pairs import PairWriter
+from lavaman_rl.core.pretext_metrics import shuffled_instructions
+from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.evaluate import pretext
-from lavaman_rl.train.pretrain import PretrainConfig, no_decay, param_groups, pretrain, warmup_cosine
+from lavaman_rl.train.pretrain import PretrainConfig, no_decay, param_groups, pretrain
 from lavaman_rl.viz.rerun_log import entities, scalars
 
 COLORS = ("red", "green", "blue")
@@ -117,7 +119,7 @@ def test_pretext_schema_and_cli(pairs, full_run, tmp_path):
     out = pretext.main([f"ckpt={run}", f"data={pairs}", f"out={tmp_path / 'ev'}", "amp=fp32"])
     assert out["n_pairs"] == res["n_pairs"] and out["model_mse"] == pytest.approx(res["model_mse"], rel=1e-4)
     assert (tmp_path / "ev" / "grid.png").is_file()
-    assert pretext.shuffled_instructions(["a", "b", "c"], 0) != ["a", "b", "c"]
+    assert shuffled_instructions(["a", "b", "c"], 0) != ["a", "b", "c"]
 
 
 def test_bf16_and_fp32_losses_agree(pairs, full_run, tmp_path):

@@ -112,7 +112,7 @@ class OracleMaps:
         self.model = SimpleNamespace(backbone=SimpleNamespace(head=SimpleNamespace(to_uint8=lambda x: x.to(torch.uint8))))
 
     def __call__(self, td):
-        from lavaman_rl.evaluate.agent import xy_to_pixels
+        from lavaman_rl.workspace import xy_to_pixels
 
         td.update(self.env.oracle())
         h, w = td.get(keys.OBS_IMAGE).shape[-2:]
@@ -193,7 +193,7 @@ def pairs(tmp_path_factory):
 
 
 def test_pretext_recording_has_scalar_metrics_beside_baselines(pairs, tmp_path):
-    from lavaman_rl.evaluate.pretext import PREDICTIONS, evaluate_pretext
+    from lavaman_rl.core.pretext_metrics import PREDICTIONS, evaluate_pretext
 
     res = evaluate_pretext(CopyModel(), pairs, tmp_path, batch_size=2, seed=0, grid_rows=3)
     path = tmp_path / "pretext.rrd"
@@ -210,7 +210,7 @@ def test_pretext_recording_has_scalar_metrics_beside_baselines(pairs, tmp_path):
 
 
 def test_pretraining_log_layout_and_plain_instructions(pairs, tmp_path):
-    from lavaman_rl.evaluate.pretext import PREDICTIONS, log_metrics
+    from lavaman_rl.core.pretext_metrics import PREDICTIONS, log_metrics
     from lavaman_rl.train.pretrain import _log_images
 
     model, batch = CopyModel(), collate_pairs([pairs[i] for i in range(2)])

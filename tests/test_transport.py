@@ -169,7 +169,7 @@ def test_transport_rotation_matches_the_demonstrated_turns_in_the_simulator(tmp_
     """Packing boxes: the height crop around the pick, turned by the demonstrated rotation bin, matches
     the next observation's crop around the place better than the opposite turn, on most turned steps."""
     from lavaman_rl.data.collect import collect_oracle_demos
-    from lavaman_rl.evaluate.agent import pose_labels
+    from lavaman_rl.modules.heads.affordance_policy import pose_labels
 
     store = collect_oracle_demos("packing-boxes-pairs", "train", 1, tmp_path / "demos", progress=False)
     td, _ = store[0]

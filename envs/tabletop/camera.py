@@ -1,9 +1,7 @@
-"""Top-down orthographic camera of the tabletop workspace and pixel <-> world helpers.
+"""Top-down orthographic camera of the tabletop workspace.
 
-The observation follows Ravens/CLIPort: colour + height maps of the workspace
-``BOUNDS = [[0.25, 0.75], [-0.5, 0.5], [0, 0.28]]`` m at ``PIXEL_SIZE = 0.003125`` m/px, i.e.
-``H x W = 320 x 160``: rows run along y (row 0 at y = -0.5), columns along x (col 0 at x = 0.25);
-pixel ``(u, v)`` covers ``[y0 + u*ps, y0 + (u+1)*ps) x [x0 + v*ps, x0 + (v+1)*ps)``.
+The workspace, its pixel grid and the pixel <-> world conversion are :mod:`lavaman_rl.workspace`
+(re-exported here): colour + height maps of ``BOUNDS`` at ``PIXEL_SIZE``, ``H x W = 320 x 160``.
 
 Instead of Ravens' three perspective cameras fused by back-projection, one camera renders through
 a true orthographic projection, so every pixel is a vertical ray and the height map comes straight
@@ -17,35 +15,12 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-BOUNDS = np.array([[0.25, 0.75], [-0.5, 0.5], [0.0, 0.28]])
-PIXEL_SIZE = 0.003125
-HEIGHT_PX = int(round((BOUNDS[1, 1] - BOUNDS[1, 0]) / PIXEL_SIZE))  # 320 rows (y)
-WIDTH_PX = int(round((BOUNDS[0, 1] - BOUNDS[0, 0]) / PIXEL_SIZE))  # 160 cols (x)
-IMAGE_SHAPE = (HEIGHT_PX, WIDTH_PX)
+from lavaman_rl.workspace import BOUNDS, HEIGHT_PX, IMAGE_SHAPE, PIXEL_SIZE, WIDTH_PX, pix_to_xyz, xyz_to_pix
+
+__all__ = ["TopDownCamera", "BOUNDS", "PIXEL_SIZE", "HEIGHT_PX", "WIDTH_PX", "IMAGE_SHAPE", "pix_to_xyz", "xyz_to_pix"]
 
 _EYE_Z = 1.0  # camera height above the table (m); heights up to 0.57 m are inside the frustum
 _NEAR, _FAR = 0.0, 1.5
-
-
-def xyz_to_pix(xyz) -> tuple[int, int]:
-    """World ``(x, y[, z])`` in metres -> pixel ``(row u, col v)`` (clipped to the image)."""
-    u = int(np.floor((xyz[1] - BOUNDS[1, 0]) / PIXEL_SIZE))
-    v = int(np.floor((xyz[0] - BOUNDS[0, 0]) / PIXEL_SIZE))
-    return min(max(u, 0), HEIGHT_PX - 1), min(max(v, 0), WIDTH_PX - 1)
-
-
-def pix_to_xyz(pix, height: np.ndarray | None = None) -> np.ndarray:
-    """Pixel ``(u, v)`` -> world ``[x, y, z]`` of the pixel centre; z read from ``height [H, W]``
-    (or ``[1, H, W]``) in metres above the table, 0 when no height map is given."""
-    u, v = int(pix[0]), int(pix[1])
-    x = BOUNDS[0, 0] + (v + 0.5) * PIXEL_SIZE
-    y = BOUNDS[1, 0] + (u + 0.5) * PIXEL_SIZE
-    z = 0.0
-    if height is not None:
-        h = np.asarray(height)
-        h = h[0] if h.ndim == 3 else h
-        z = float(h[min(max(u, 0), HEIGHT_PX - 1), min(max(v, 0), WIDTH_PX - 1)]) + BOUNDS[2, 0]
-    return np.array([x, y, z], dtype=np.float64)
 
 
 class TopDownCamera:

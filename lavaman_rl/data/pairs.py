@@ -444,3 +444,14 @@ class MixtureSampler(Sampler[int]):
         total = len(self) * self.world_size
         draw = torch.multinomial(self.per_sample, total, replacement=True, generator=g)
         return iter(draw[self.rank::self.world_size].tolist())
+
+
+def make_batch(start: torch.Tensor, goal: torch.Tensor, instructions: list[str],
+               goal_mask: torch.Tensor | None = None) -> TensorDict:
+    """Model input TensorDict ``[B]`` from uint8 images ``[B,3,H,W]`` and B strings."""
+    b = start.shape[0]
+    td = TensorDict({keys.OBS_IMAGE: start, keys.GOAL_IMAGE: goal}, batch_size=[b], device=start.device)
+    td.set(keys.INSTRUCTION, NonTensorStack(*instructions, batch_size=[b]))
+    if goal_mask is not None:
+        td.set(keys.GOAL_MASK, goal_mask)
+    return td

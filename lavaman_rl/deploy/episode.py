@@ -15,7 +15,7 @@ from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.data.collect import SUCCESS_THRESHOLD
-from lavaman_rl.envs.tabletop.camera import PIXEL_SIZE
+from lavaman_rl.workspace import PIXEL_SIZE
 
 from .heightmap import map_agreement
 from .pipeline import DeployPipeline, Plan

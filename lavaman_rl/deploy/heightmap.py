@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from lavaman_rl.envs.tabletop.camera import BOUNDS, HEIGHT_PX, PIXEL_SIZE, WIDTH_PX
+from lavaman_rl.workspace import BOUNDS, HEIGHT_PX, PIXEL_SIZE, WIDTH_PX
 
 from .camera import CameraSpec
 

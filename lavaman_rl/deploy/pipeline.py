@@ -22,8 +22,9 @@ from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
-from lavaman_rl.envs.tabletop.camera import BOUNDS
-from lavaman_rl.evaluate.agent import AffordancePolicy, pixels_to_xyz, xy_to_pixels
+from lavaman_rl.workspace import BOUNDS
+from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
+from lavaman_rl.workspace import pixels_to_xyz, xy_to_pixels
 
 from .camera import CameraSpec
 from .heightmap import Heightmaps, fuse_frames
@@ -110,7 +111,7 @@ class DeployPipeline:
         place = td.get(keys.ACTION_PLACE).detach().double().cpu().reshape(3)
         pix = xy_to_pixels(torch.stack([pick, place]))
         height = td.get(keys.OBS_HEIGHT)
-        xyz = pixels_to_xyz(pix, height[None].expand(2, *height.shape)).double().numpy()
+        xyz = pixels_to_xyz(pix, height[None].expand(2, *height.shape)).numpy()
         xyz[1, 2] += xyz[0, 2] - BOUNDS[2, 0]  # the place surface, lifted by the carried object's height
         pick_yaw, place_yaw = float(pick[2]), float(place[2])
         return Plan(Pose.from_workspace(xyz[0], pick_yaw, self.workspace_pose),

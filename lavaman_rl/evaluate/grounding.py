@@ -5,9 +5,8 @@ from __future__ import annotations
 import torch
 
 from lavaman_rl import keys
-from lavaman_rl.data.grounding import CLUTTER_NAMES
+from lavaman_rl.data.grounding import CLUTTER_NAMES, backbone_features
 from lavaman_rl.modules.heads.grounding import box_iou
-from lavaman_rl.train.grounding import backbone_features
 
 IOU_THRESHOLD = 0.25
 

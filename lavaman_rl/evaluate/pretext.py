@@ -1,36 +1,8 @@
-"""Pretext-task evaluation on held-out pairs: does the model imagine the action, or copy the start?
+"""Pretext-task evaluation of a trained model on held-out pairs, from the command line.
 
-Predictions, all with the same seeded masks, the model's pixel normalisation and its loss targets:
-
-- ``model``: the model's goal-image prediction;
-- ``copy_start``: the start image as the prediction (no learning, no language);
-- ``shuffled_instruction``: the same model given another pair's instruction (a derangement);
-- ``empty_instruction``: the same model given an empty instruction (language removed at test time).
-
-Metrics, per prediction:
-
-- ``<pred>_mse``: MSE over the hidden goal patches (the training loss);
-- ``changed_<pred>_mse``: MSE over the hidden patches that truly change between start and goal
-  (:func:`~lavaman_rl.modules.changed_patches`, threshold ``CHANGE_THRESHOLD``), pooled over patches.
-  Only ~4 % of the patches change, so the whole-image MSE is dominated by the static scene, where
-  copy-start is exact; this metric measures the part the instruction determines;
-- ``loc_<pred>``: change localisation, precision at k. Among a pair's hidden patches, the k patches
-  the prediction changes most (mean |prediction − start|) against the k truly changed ones, k = the
-  number of truly changed hidden patches; averaged over pairs with k > 0. ``loc_chance`` is the
-  expected precision of a random ranking (k / hidden patches, averaged the same way).
-
-``changed_gain_vs_copy_start`` = 1 − changed_model / changed_copy_start and
-``changed_gain_vs_shuffled`` = 1 − changed_model / changed_shuffled_instruction, each with a 95 %
-bootstrap interval over pairs (``*_ci95``); ``by_source`` repeats the changed-patch numbers per pair
-source when the set has several.
-
-Writes ``results.json``, ``grid.png`` (start | masked goal | prediction, with the visible goal patches
-shown as given | truth | predicted change, true changed patches outlined; ``grid_rows`` pairs spread
-evenly over the set) and ``pretext.rrd`` (Rerun viewer 0.23.x; everything at ``step`` 0, in the layout
-of :func:`~lavaman_rl.viz.blueprints.pairs_blueprint`): the same rows as ``pairs/<i>/{start,
-goal_masked, goal_pred, goal_true, change_pred, instruction}`` and the metrics as scalars
-``pretext/{mse, changed_mse, loc}/<prediction>`` and ``pretext/loc/chance``, one plot per family with
-the baselines beside the model (:func:`log_metrics`).
+The metrics (model against copy-start, shuffled and empty instruction; changed-patch MSE, change
+localisation) are :func:`lavaman_rl.core.pretext_metrics.evaluate_pretext`'s; this module resolves the model and the
+pairs and writes ``results.json``, ``grid.png`` and ``pretext.rrd``.
 
 CLI::
 
@@ -50,249 +22,18 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
-from lavaman_rl.data.pairs import PairDataset, collate_pairs, instructions_of
-
-PREDICTIONS = ("model", "copy_start", "shuffled_instruction", "empty_instruction")
-
-
-def iterate_batches(model, ds: PairDataset, batch: int, n_batches: int | None, seed: int, device):
-    """Yield ``(batch TensorDict on device, goal mask bool [B, N])`` over ``ds`` in order, masks
-    drawn from a generator seeded with ``seed`` at the model's mask ratio."""
-    from lavaman_rl.modules import sample_mask
-
-    g = torch.Generator().manual_seed(seed)
-    p = model.config.patch_size
-    n = len(ds) if not n_batches else min(len(ds), n_batches * batch)
-    for i in range(0, n, batch):
-        b = collate_pairs([ds[j] for j in range(i, min(n, i + batch))]).to(device)
-        h, w = b[keys.OBS_IMAGE].shape[-2:]
-        mask = sample_mask(b.batch_size[0], (h // p) * (w // p), model.masker.mask_ratio, g).to(device)
-        yield b, mask
+from lavaman_rl.core.checkpoint import latest_checkpoint
+from lavaman_rl.core.precision import autocast_dtype
+from lavaman_rl.core.pretext_metrics import evaluate_pretext
+from lavaman_rl.data.pairs import PairDataset
+from lavaman_rl.modules import load_lavaman
+from lavaman_rl.modules.zoo import SHIPPED, shipped_dir
 
 
-def shuffled_instructions(texts: list[str], seed: int) -> list[str]:
-    """Each position gets another position's instruction (a random cyclic derangement)."""
-    n = len(texts)
-    if n < 2:
-        return list(texts)
-    order = torch.randperm(n, generator=torch.Generator().manual_seed(seed + 1)).tolist()
-    out = [""] * n
-    for k in range(n):
-        out[order[k]] = texts[order[(k + 1) % n]]
-    return out
-
-
-def patch_errors(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Squared error per patch: ``[B, N, P]`` x2 → ``[B, N]``."""
-    return (pred.float() - target.float()).pow(2).mean(-1)
-
-
-def precision_at_k(score: torch.Tensor, truth: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Change localisation per pair: among ``valid`` patches, the top-k by ``score`` against the k
-    ``truth`` patches (k = truth ∩ valid count). ``[B, N]`` ×3 → (precision ``[B]``, k ``[B]``);
-    precision is NaN where k = 0."""
-    t = truth & valid
-    k = t.sum(1)
-    s = score.float().masked_fill(~valid, float("-inf"))
-    order = s.argsort(1, descending=True)
-    rank = torch.empty_like(order)
-    rank.scatter_(1, order, torch.arange(order.shape[1], device=order.device).expand_as(order))
-    hit = (t & (rank < k[:, None])).sum(1).float()
-    prec = torch.where(k > 0, hit / k.clamp_min(1).float(), torch.full_like(hit, float("nan")))
-    return prec, k
-
-
-def bootstrap_gain(num: np.ndarray, den: np.ndarray, count: np.ndarray, n_boot: int = 2000,
-                   seed: int = 0) -> tuple[float, list[float]]:
-    """``1 − Σnum / Σden`` (pooled per-pair error sums) and its 95 % bootstrap interval over pairs."""
-    gain = 1.0 - num.sum() / max(den.sum(), 1e-12)
-    keep = count > 0
-    num, den = num[keep], den[keep]
-    if len(num) < 2:
-        return float(gain), [float("nan"), float("nan")]
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(num), size=(n_boot, len(num)))
-    g = 1.0 - num[idx].sum(1) / np.maximum(den[idx].sum(1), 1e-12)
-    return float(gain), [float(np.percentile(g, 2.5)), float(np.percentile(g, 97.5))]
-
-
-@torch.no_grad()
-def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None = None, batch_size: int = 8,
-                     n_batches: int | None = None, seed: int = 0, device=None, amp_dtype=None,
-                     grid_rows: int = 8) -> dict:
-    """All pretext metrics of the module docstring; writes results.json, grid.png and pretext.rrd
-    under ``out_dir`` when given."""
-    from lavaman_rl.modules import changed_patches, patchify
-    from lavaman_rl.train.pretrain import make_batch
-
-    device = torch.device(device) if device is not None else next(model.parameters()).device
-    if len(ds) == 0:
-        raise ValueError("evaluate_pretext: the held-out set is empty")
-    model.eval()
-    head, p = model.head, model.config.patch_size
-    thr = float(getattr(head, "change_threshold", 0.02))
-    n_eval = len(ds) if not n_batches else min(len(ds), n_batches * batch_size)
-    all_texts = [ds.instruction(i) for i in range(n_eval)]
-    texts_for = {"model": all_texts, "shuffled_instruction": shuffled_instructions(all_texts, seed),
-                 "empty_instruction": [""] * n_eval}
-    per_pair = {k: [] for k in ("hidden_n", "changed_n", "loc_k")}
-    for name in PREDICTIONS:
-        per_pair[f"{name}_sum"], per_pair[f"changed_{name}_sum"], per_pair[f"loc_{name}"] = [], [], []
-    offset, grid = 0, []
-    grid_at = set(np.linspace(0, n_eval - 1, min(grid_rows, n_eval)).round().astype(int).tolist())  # spread over the set
-    ac = dict(device_type=device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None)
-    for b, mask in iterate_batches(model, ds, batch_size, n_batches, seed, device):
-        bs = mask.shape[0]
-        start, goal = b[keys.OBS_IMAGE], b[keys.GOAL_IMAGE]
-        target, start_p = head.target(goal), head.target(start)
-        changed = changed_patches(start, goal, p, thr) & mask
-        preds = {"copy_start": start_p}
-        for name, texts in texts_for.items():
-            with torch.autocast(**ac):
-                td = model(make_batch(start, goal, texts[offset:offset + bs], mask))
-            preds[name] = td.get(keys.GOAL_PATCH_PRED).float()
-            if name == "model":
-                model_img = head.to_uint8(td.get(keys.GOAL_PRED).float())
-        per_pair["hidden_n"].append(mask.sum(1))
-        per_pair["changed_n"].append(changed.sum(1))
-        for name, pred in preds.items():
-            err = patch_errors(pred, target)
-            per_pair[f"{name}_sum"].append((err * mask).sum(1))
-            per_pair[f"changed_{name}_sum"].append((err * changed).sum(1))
-            prec, k = precision_at_k((pred - start_p).abs().mean(-1), changed, mask)
-            per_pair[f"loc_{name}"].append(prec)
-        per_pair["loc_k"].append(k)
-        for i in range(bs):
-            if offset + i in grid_at:  # visible goal patches are shown as given (MAE convention)
-                shown = torch.where(_pixel_mask(mask[i], p, start.shape[-2:]), model_img[i], goal[i])
-                grid.append((start[i].cpu(), goal[i].cpu(), mask[i].cpu(), shown.cpu(), changed[i].cpu(),
-                             all_texts[offset + i]))
-        offset += bs
-    a = {k: torch.cat(v).double().cpu().numpy() for k, v in per_pair.items()}
-    has_change = a["changed_n"] > 0
-    res: dict = {"n_pairs": int(offset), "n_pairs_with_change": int(has_change.sum()),
-                 "changed_patch_fraction": float(a["changed_n"].sum() / a["hidden_n"].sum()),
-                 "change_threshold": thr, "mask_ratio": float(model.masker.mask_ratio), "seed": seed,
-                 "shuffled_same_text": sum(x == y for x, y in zip(all_texts, texts_for["shuffled_instruction"]))}
-    for name in PREDICTIONS:
-        res[f"{name}_mse"] = float(a[f"{name}_sum"].sum() / a["hidden_n"].sum())
-        res[f"changed_{name}_mse"] = float(a[f"changed_{name}_sum"].sum() / max(a["changed_n"].sum(), 1))
-        res[f"loc_{name}"] = float(np.nanmean(a[f"loc_{name}"])) if has_change.any() else float("nan")
-    res["loc_chance"] = float(np.mean(a["loc_k"][has_change] / a["hidden_n"][has_change])) if has_change.any() else float("nan")
-    for other, key in (("copy_start", "changed_gain_vs_copy_start"), ("shuffled_instruction", "changed_gain_vs_shuffled")):
-        res[key], res[f"{key}_ci95"] = bootstrap_gain(a["changed_model_sum"], a[f"changed_{other}_sum"], a["changed_n"], seed=seed)
-    sources = np.asarray(ds.source_labels()[:offset])
-    if len(set(sources)) > 1:  # the changed-patch numbers per pair source (e.g. tabletop vs oopp)
-        res["by_source"] = {}
-        for src in sorted(set(sources)):
-            keep = (sources == src) & has_change
-            n_ch = a["changed_n"][keep].sum()
-            row = {"n_pairs": int((sources == src).sum())}
-            for name in PREDICTIONS:
-                row[f"changed_{name}_mse"] = float(a[f"changed_{name}_sum"][keep].sum() / max(n_ch, 1))
-            row["loc_model"] = float(np.nanmean(a["loc_model"][keep])) if keep.any() else float("nan")
-            row["changed_gain_vs_copy_start"] = 1.0 - row["changed_model_mse"] / max(row["changed_copy_start_mse"], 1e-12)
-            res["by_source"][str(src)] = row
-    res["model_beats_copy_start"] = res["model_mse"] < res["copy_start_mse"]
-    res["model_beats_shuffled"] = res["model_mse"] < res["shuffled_instruction_mse"]
-    if out_dir is not None:
-        out = Path(out_dir)
-        atomic_write_text(out / "results.json", json.dumps(res, indent=1))
-        _grid_png(grid, p, out / "grid.png")
-        _grid_rerun(grid, p, out / "pretext.rrd", res)
-    return res
-
-
-def _pixel_mask(hidden: torch.Tensor, patch: int, size) -> torch.Tensor:
-    """bool ``[N]`` patch mask → ``[1, H, W]`` pixel mask (row-major patches)."""
-    h, w = size
-    return hidden.view(h // patch, w // patch).repeat_interleave(patch, 0).repeat_interleave(patch, 1)[None]
-
-
-def predicted_change(start: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
-    """uint8 ``[3,H,W]`` ×2 → float ``[H,W]`` in [0, 1]: mean absolute change over channels."""
-    return (pred.float() - start.float()).abs().mean(0) / 255.0
-
-
-def _grid_png(rows, patch: int, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    from lavaman_rl.viz.rerun_log import masked_image
-
-    if not rows:
-        return
-    cols = ("start", "masked goal (input)", "predicted goal", "true goal", "predicted change\n(true changed patches boxed)")
-    h, w = rows[0][0].shape[-2:]
-    fig, axes = plt.subplots(len(rows), 5, figsize=(5 * 1.6 * max(1.0, w / h), len(rows) * 1.9), squeeze=False)
-    gw = w // patch
-    for r, (start, goal, mask, pred, changed, text) in enumerate(rows):
-        imgs = (start, masked_image(goal, mask, patch), pred, goal)
-        for c, im in enumerate(imgs):
-            axes[r][c].imshow(im.permute(1, 2, 0).numpy())
-        axes[r][4].imshow(predicted_change(start, pred).numpy(), cmap="magma", vmin=0, vmax=0.5)
-        for j in torch.nonzero(changed).flatten().tolist():
-            y, x = divmod(j, gw)
-            axes[r][4].add_patch(Rectangle((x * patch - 0.5, y * patch - 0.5), patch, patch, fill=False, ec="cyan", lw=1))
-        for c in range(5):
-            axes[r][c].set_xticks([])
-            axes[r][c].set_yticks([])
-            if r == 0:
-                axes[r][c].set_title(cols[c], fontsize=8)
-        axes[r][0].set_ylabel(text if len(text) < 40 else text[:37] + "...", fontsize=6)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=90))
-    plt.close(fig)
-
-
-def log_metrics(log, res: dict, prefix: str = "pretext") -> None:
-    """The metrics of ``res`` as scalars at ``log``'s current step: ``{prefix}/mse/<prediction>``
-    (``<prediction>_mse``), ``{prefix}/changed_mse/<prediction>``, ``{prefix}/loc/<prediction>`` and
-    ``{prefix}/loc/chance``, for every prediction of ``PREDICTIONS``."""
-    for name in PREDICTIONS:
-        log.scalar(f"{prefix}/mse/{name}", res[f"{name}_mse"])
-        log.scalar(f"{prefix}/changed_mse/{name}", res[f"changed_{name}_mse"])
-        log.scalar(f"{prefix}/loc/{name}", res[f"loc_{name}"])
-    log.scalar(f"{prefix}/loc/chance", res["loc_chance"])
-
-
-def _grid_rerun(rows, patch: int, path: Path, res: dict) -> None:
-    """The grid rows as entities ``pairs/<i>/{start,goal_masked,goal_pred,goal_true,change_pred,instruction}``
-    and the metrics (:func:`log_metrics`), all at step 0, with the layout of ``pairs_blueprint``."""
-    from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series
-    from lavaman_rl.viz.rerun_log import RerunLog, masked_image
-
-    with RerunLog(path, app_id="lavaman_pretext") as log:
-        log.send(pairs_blueprint(len(rows), training=False), pairs_series(training=False))
-        log.step(0)
-        for i, (start, goal, mask, pred, changed, text) in enumerate(rows):
-            log.image(f"pairs/{i}/start", start)
-            log.image(f"pairs/{i}/goal_masked", masked_image(goal, mask, patch))
-            log.image(f"pairs/{i}/goal_pred", pred)
-            log.image(f"pairs/{i}/goal_true", goal)
-            change = (predicted_change(start, pred) * 2).clamp(0, 1).mul(255).to(torch.uint8)
-            log.image(f"pairs/{i}/change_pred", change.expand(3, -1, -1))
-            log.text(f"pairs/{i}/instruction", text)
-        log_metrics(log, res)
-
-
-# ---------------------------------------------------------------------------------------------
-# CLI
-# ---------------------------------------------------------------------------------------------
 def resolve_checkpoint(ckpt: str | os.PathLike) -> tuple[Path, dict | None]:
     """(directory loadable by ``load_lavaman``, the run's ``run.json`` dict or None)."""
-    from lavaman_rl.train.checkpoint import latest_checkpoint
-
-    from lavaman_rl.modules.zoo import SHIPPED, shipped_dir
-
     if str(ckpt) in SHIPPED:
         return shipped_dir(str(ckpt)), None
     p = Path(ckpt)
@@ -323,9 +64,6 @@ def _parse(argv: list[str]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from lavaman_rl.modules import load_lavaman
-    from lavaman_rl.train.pretrain import autocast_dtype
-
     args = _parse(sys.argv[1:] if argv is None else argv)
     if "ckpt" not in args or "data" not in args:
         raise SystemExit(f"need ckpt=... and data=...\n{__doc__}")

@@ -35,9 +35,11 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.core.checkpoint import truncate_metrics
+from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.images import resize_uint8
-from lavaman_rl.evaluate.agent import pose_labels
+from lavaman_rl.modules.heads.affordance_policy import pose_labels
 from lavaman_rl.modules import load_lavaman, make_lavaman
 from lavaman_rl.modules.zoo import SHIPPED, is_shipped_name
 from lavaman_rl.modules.heads.affordance import (
@@ -48,8 +50,6 @@ from lavaman_rl.modules.heads.affordance import (
     save_affordance,
 )
 from lavaman_rl.train.augment import augment_batch
-from lavaman_rl.train.checkpoint import truncate_metrics
-from lavaman_rl.train.pretrain import warmup_cosine
 
 GOAL_LABEL = ("label", "goal_image")  # uint8 [B, 3, H, W]: the observation after the step's action
 

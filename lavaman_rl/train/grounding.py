@@ -16,18 +16,13 @@ from pathlib import Path
 
 import torch
 from safetensors.torch import save_file
-from tensordict import TensorDict
-from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write
-from lavaman_rl.data.grounding import collate
+from lavaman_rl.data.grounding import backbone_features, collate
 from lavaman_rl.modules import encoder_fusion
 from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head
-
-FEATURE_KEYS = (keys.FUSED, keys.FUSED_TEXT, keys.TEXT_MASK)
-
 
 @dataclass
 class GroundingConfig:
@@ -40,24 +35,6 @@ class GroundingConfig:
     freeze_backbone: bool = True
     seed: int = 0
     log_every: int = 50
-
-
-def backbone_features(backbone, dataset, batch: int = 32, desc: str = "features") -> TensorDict:
-    """Frozen fused features of every example: TensorDict ``[n]`` with FUSED ``[n,N,D]``,
-    FUSED_TEXT ``[n,L,D]``, TEXT_MASK, GROUNDING_BOX and GROUNDING_CLUTTER (text padded to the longest)."""
-    parts = []
-    loader = DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
-    with torch.no_grad():
-        for td in tqdm(loader, desc=desc, leave=False):
-            out = backbone(td)
-            parts.append({k: out.get(k) for k in (*FEATURE_KEYS, keys.GROUNDING_BOX, keys.GROUNDING_CLUTTER)})
-    length = max(p[keys.TEXT_MASK].shape[1] for p in parts)
-    for p in parts:  # right-pad text to a common length (padding is masked out by the head)
-        pad = length - p[keys.TEXT_MASK].shape[1]
-        if pad:
-            p[keys.FUSED_TEXT] = torch.nn.functional.pad(p[keys.FUSED_TEXT], (0, 0, 0, pad))
-            p[keys.TEXT_MASK] = torch.nn.functional.pad(p[keys.TEXT_MASK], (0, pad), value=False)
-    return torch.cat([TensorDict(p, batch_size=[p[keys.FUSED].shape[0]]) for p in parts])
 
 
 def box_loss(pred: torch.Tensor, target: torch.Tensor, giou_weight: float) -> torch.Tensor:

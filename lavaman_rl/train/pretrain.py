@@ -15,7 +15,7 @@ from the start image and the instruction, on a :class:`~lavaman_rl.data.pairs.Pa
   ``loss/heldout``, ``lr``, ``heldout/changed_mse/{model,copy_start}``, for a few held-out pairs
   ``pairs/<i>/{start, goal_masked, goal_pred, goal_true, change_pred, instruction}``, and at the last
   step the final pretext evaluation's metrics as scalars ``pretext/{mse,changed_mse,loc}/<prediction>``
-  (:func:`lavaman_rl.evaluate.pretext.log_metrics`).
+  (:func:`lavaman_rl.core.pretext_metrics.log_metrics`).
 
 Run directory::
 
@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import time
 import uuid
@@ -37,15 +36,18 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
-from tensordict import NonTensorStack, TensorDict
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write, atomic_write_text
-from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, instructions_of
-from lavaman_rl.modules import make_lavaman, save_lavaman
-from lavaman_rl.train.checkpoint import (
+from lavaman_rl.core.precision import autocast_dtype
+from lavaman_rl.core.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
+from lavaman_rl.core.schedules import warmup_cosine
+from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, instructions_of, make_batch, resized_copy
+from lavaman_rl.modules import changed_patches, make_lavaman, sample_mask, save_lavaman
+from lavaman_rl.viz.rerun_log import RerunLog, masked_image
+from lavaman_rl.core.checkpoint import (
     checkpoint_at, checkpoint_step, latest_checkpoint, load_checkpoint, save_checkpoint, truncate_metrics,
 )
 
@@ -105,24 +107,6 @@ class PretrainConfig:
 # ---------------------------------------------------------------------------------------------
 # pieces
 # ---------------------------------------------------------------------------------------------
-def cpu_has_bf16() -> bool:
-    """True when /proc/cpuinfo lists AVX512_BF16 or AMX-BF16 (fast bf16 matmuls on CPU)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return "avx512_bf16" in flags or "amx_bf16" in flags
-
-
-def autocast_dtype(amp: str, device: torch.device) -> torch.dtype | None:
-    """bf16 for "bf16", and for "auto" on CUDA or bf16-capable CPUs; None (fp32) otherwise."""
-    if amp == "fp32":
-        return None
-    if amp == "bf16" or device.type == "cuda" or cpu_has_bf16():
-        return torch.bfloat16
-    return None
-
-
 def no_decay(name: str, p: torch.nn.Parameter) -> bool:
     """Norm weights, biases, position embeddings and mask/cls tokens are not weight-decayed."""
     parts = name.split(".")
@@ -137,30 +121,7 @@ def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     return [{"params": decay, "weight_decay": weight_decay}, {"params": plain, "weight_decay": 0.0}]
 
 
-def warmup_cosine(warmup: int, total: int, min_ratio: float = 0.0):
-    """LambdaLR factor: linear warmup to 1 over ``warmup`` steps, then cosine to ``min_ratio``."""
-
-    def f(step: int) -> float:
-        if warmup > 0 and step < warmup:
-            return (step + 1) / warmup
-        t = min(1.0, (step - warmup) / max(1, total - warmup))
-        return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * t))
-
-    return f
-
-
-def make_batch(start: torch.Tensor, goal: torch.Tensor, instructions: list[str],
-               goal_mask: torch.Tensor | None = None) -> TensorDict:
-    """Model input TensorDict ``[B]`` from uint8 images ``[B,3,H,W]`` and B strings."""
-    b = start.shape[0]
-    td = TensorDict({keys.OBS_IMAGE: start, keys.GOAL_IMAGE: goal}, batch_size=[b], device=start.device)
-    td.set(keys.INSTRUCTION, NonTensorStack(*instructions, batch_size=[b]))
-    if goal_mask is not None:
-        td.set(keys.GOAL_MASK, goal_mask)
-    return td
-
-
-class LossModule(torch.nn.Module):
+class PretextLoss(torch.nn.Module):
     """``forward(start, goal, instructions) -> loss``: tensors in, tensor out, so DDP can wrap it."""
 
     def __init__(self, model):
@@ -252,9 +213,6 @@ def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, 
     loss), ``heldout_mse`` (plain masked-patch MSE) and ``heldout_changed_mse`` with its copy-start
     reference ``heldout_changed_copy_start`` (MSE over hidden patches that truly change).
     ``language=False`` gives the model empty instructions (as a no-language run was trained)."""
-    from lavaman_rl.evaluate.pretext import iterate_batches, patch_errors
-    from lavaman_rl.modules import changed_patches
-
     was = model.training
     model.eval()
     head = model.head
@@ -307,8 +265,6 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     amp_dtype = autocast_dtype(cfg.amp, d.device)
 
     if cfg.resized_copy:
-        from lavaman_rl.data.pairs import resized_copy
-
         cached = out / "cache" / f"{Path(pairs_root).name}-{cfg.image_size[0]}x{cfg.image_size[1]}"
         if d.main:
             resized_copy(pairs_root, cached, cfg.image_size)
@@ -361,7 +317,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
             run_meta_path.write_text(json.dumps(run_meta, indent=1, default=str))
         truncate_metrics(out / "metrics.jsonl", step)
 
-    loss_mod = LossModule(model)
+    loss_mod = PretextLoss(model)
     if d.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
 
@@ -371,8 +327,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     rr_log = None
     viz_batch = None
     if d.main:
-        from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series
-        from lavaman_rl.viz.rerun_log import RerunLog
+        from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series  # rerun-sdk: the viz extra
 
         name = "pretrain.rrd" if step == 0 else f"pretrain_resume_{step:08d}.rrd"
         rr_log = RerunLog(out / name, app_id="lavaman_pretrain", recording_id=run_meta["recording_id"])
@@ -444,8 +399,6 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
             save_lavaman(model, out / "model")
             _plot_losses(out / "metrics.jsonl", out / "loss.png")
             if cfg.final_eval and len(val_ds):
-                from lavaman_rl.evaluate.pretext import evaluate_pretext, log_metrics
-
                 model.eval()
                 summary["pretext"] = evaluate_pretext(model, val_ds, out / "pretext", batch_size=cfg.batch_size,
                                                       seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
@@ -471,10 +424,6 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
 @torch.no_grad()
 def _log_images(rr_log, model, batch, step: int, device, amp_dtype) -> None:
     """Start image, masked goal input, predicted goal, true goal and instruction of a few pairs."""
-    from lavaman_rl.evaluate.pretext import predicted_change
-    from lavaman_rl.modules import sample_mask
-    from lavaman_rl.viz.rerun_log import masked_image
-
     was = model.training
     model.eval()
     start, goal = batch[keys.OBS_IMAGE].to(device), batch[keys.GOAL_IMAGE].to(device)

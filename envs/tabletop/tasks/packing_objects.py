@@ -27,6 +27,7 @@ from ...oopp.library import load_library
 from ...oopp.scene import add_container, free_xy, kdtree_partition, pick_point, rot2, spawn
 from ..camera import BOUNDS
 from .base import Goal, SceneBuildError, Task
+from .registry import register
 
 _LIBRARY = {}
 
@@ -199,8 +200,6 @@ PACKING_TASKS = [
     _task("packing-seen-objects-group", "group", "seen", True),
     _task("packing-unseen-objects-group", "group", "inter", True),
 ]
-
-from . import register  # noqa: E402  (the registry module imports this one at its end)
 
 for _cls in PACKING_TASKS:
     register(_cls)

@@ -2,8 +2,8 @@
 
 Every variant is the pretraining recipe's configuration (``recipes/pretrain_goal_image.py``, the
 *base*) with one switch changed, pretrained on the same pairs, scored on the same held-out pairs with
-the pretext metrics (:mod:`lavaman_rl.evaluate.pretext`) and fine-tuned on the same demonstrations
-with the same steps and seed (:func:`lavaman_rl.evaluate.data_efficiency.run_cell`).
+the pretext metrics (:mod:`lavaman_rl.core.pretext_metrics`) and fine-tuned on the same demonstrations
+with the same steps and seed (:func:`lavaman_rl.studies.data_efficiency.run_cell`).
 
 Axes (one panel each in the plot, one table each in ``table.md``):
 
@@ -17,7 +17,7 @@ Axes (one panel each in the plot, one table each in ``table.md``):
 
 Scores per variant:
 
-- pretext: :func:`~lavaman_rl.evaluate.pretext.evaluate_pretext` of the variant's model on the
+- pretext: :func:`~lavaman_rl.core.pretext_metrics.evaluate_pretext` of the variant's model on the
   held-out pairs with the goal hidden at one common ratio for every variant (``PretextSpec.mask_ratio``)
   and the start image whole, as the model sees it when fine-tuned (a variant's own training masks
   would make the mask-ratio variants incomparable). The ranking metric is
@@ -32,7 +32,7 @@ Layout of a study directory ``out``::
     out/variants/<name>/pretrain/           the pretraining run (lavaman_rl.train.pretrain)
     out/variants/<name>/pretext/            results.json, grid.png, pretext.rrd at the common ratio
     out/variants/<name>/result.json         the variant's scores; present = finished
-    out/finetune/<n>demos/<name>/<task>/    fine-tuning cells (lavaman_rl.evaluate.data_efficiency)
+    out/finetune/<n>demos/<name>/<task>/    fine-tuning cells (lavaman_rl.studies.data_efficiency)
     out/results.json  out/table.md  out/ablations.png
 
 A variant whose ``result.json`` holds the same settings is skipped on a rerun; an unfinished one
@@ -301,7 +301,7 @@ def _pretext_stage(pcfg, study: Study, model_dir: Path, out_dir: Path) -> dict:
     start image whole; reuses ``out_dir/results.json`` written with the same settings."""
     import torch
 
-    from lavaman_rl.evaluate.pretext import evaluate_pretext
+    from lavaman_rl.core.pretext_metrics import evaluate_pretext
     from lavaman_rl.modules import load_lavaman
 
     spec = study.pretext
@@ -322,7 +322,7 @@ def _pretext_stage(pcfg, study: Study, model_dir: Path, out_dir: Path) -> dict:
 
 def _finetune_stage(v: Variant, study: Study, model_dir: Path) -> dict | None:
     """Every fine-tuning task of the study from the variant's pretrained backbone (``run_cell``)."""
-    from lavaman_rl.evaluate.data_efficiency import Cell, run_cell
+    from lavaman_rl.studies.data_efficiency import Cell, run_cell
 
     f = study.finetune
     if not f.tasks:

@@ -54,7 +54,8 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     import torch
 
     from lavaman_rl.data.demos import DemoStore
-    from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, finetune_and_evaluate
+    from lavaman_rl.evaluate.tabletop import evaluate_checkpoint
+    from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
     from lavaman_rl.train.affordance import FinetuneConfig
 
     torch.set_num_threads(int(threads))

@@ -1,7 +1,7 @@
 """The tabletop policy: env observation → SE(2) pick and place poses through the affordance maps.
 
-Pixel ↔ pose conversion uses the tabletop camera (``envs/tabletop/camera.py``): pixel ``(row u, col
-v)`` ↔ world ``x = x0 + (v + ½)·ps``, ``y = y0 + (u + ½)·ps``, ``z`` from the height map. The pick
+Pixel ↔ pose conversion is the workspace's (:mod:`lavaman_rl.workspace`): pixel ``(row u, col v)`` ↔
+world ``x = x0 + (v + ½)·ps``, ``y = y0 + (u + ½)·ps``, ``z`` from the height map. The pick
 is a suction point (yaw 0); the place yaw is the rotation bin ``k · 10°`` of the place map (expanded
 or transport), i.e. the rotation applied to the object between pick and place (CLIPort's convention:
 the label is ``place_yaw - pick_yaw``).
@@ -14,31 +14,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from lavaman_rl import keys
-from lavaman_rl.envs.tabletop.camera import BOUNDS, HEIGHT_PX, PIXEL_SIZE, WIDTH_PX
-from lavaman_rl.modules.heads.affordance import AffordanceHead, LavaManAffordance, bin_yaw, rotation_bin
+from lavaman_rl.workspace import HEIGHT_PX, WIDTH_PX, pixels_to_xyz, xy_to_pixels
 
-__all__ = ["pixels_to_xyz", "xy_to_pixels", "pose_labels", "AffordancePolicy"]
+from .affordance import AffordanceHead, LavaManAffordance, bin_yaw, rotation_bin
 
-
-def pixels_to_xyz(pix: torch.Tensor, height: torch.Tensor | None = None) -> torch.Tensor:
-    """Pixels long ``[B, 2]`` (row, col) → world ``[B, 3]`` (x, y, z) metres; z from ``height [B, 1, H, W]``."""
-    rows = pix[:, 0].clamp(0, HEIGHT_PX - 1)
-    cols = pix[:, 1].clamp(0, WIDTH_PX - 1)
-    x = BOUNDS[0, 0] + (cols.double() + 0.5) * PIXEL_SIZE
-    y = BOUNDS[1, 0] + (rows.double() + 0.5) * PIXEL_SIZE
-    if height is None:
-        z = torch.zeros_like(x)
-    else:
-        z = height[torch.arange(len(pix)), 0, rows, cols].double() + BOUNDS[2, 0]
-    return torch.stack([x, y, z], -1).float()
-
-
-def xy_to_pixels(xy: torch.Tensor) -> torch.Tensor:
-    """World ``[B, >=2]`` (x, y, ...) metres → pixels long ``[B, 2]`` (row, col), clipped to the image."""
-    xy = xy.double()
-    rows = torch.floor((xy[:, 1] - BOUNDS[1, 0]) / PIXEL_SIZE).long().clamp(0, HEIGHT_PX - 1)
-    cols = torch.floor((xy[:, 0] - BOUNDS[0, 0]) / PIXEL_SIZE).long().clamp(0, WIDTH_PX - 1)
-    return torch.stack([rows, cols], -1)
+__all__ = ["pose_labels", "AffordancePolicy"]
 
 
 def pose_labels(pick: torch.Tensor, place: torch.Tensor, rotations: int = 36) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -85,8 +65,8 @@ class AffordancePolicy(TensorDictModuleBase):
         pick_pix = out.get(keys.AFFORD_PICK_PIX)
         k_rc = AffordanceHead.argmax_place(place)
         height = inp.get(keys.OBS_HEIGHT)
-        pick_xyz = pixels_to_xyz(pick_pix, height)
-        place_xyz = pixels_to_xyz(k_rc[:, 1:], height)  # z unused by the SE(2) action
+        pick_xyz = pixels_to_xyz(pick_pix, height).float()
+        place_xyz = pixels_to_xyz(k_rc[:, 1:], height).float()  # z unused by the SE(2) action
         yaw = bin_yaw(k_rc[:, 0], place.shape[1])
         act_pick = torch.cat([pick_xyz[:, :2], torch.zeros_like(yaw)[:, None]], -1)
         act_place = torch.cat([place_xyz[:, :2], yaw[:, None]], -1)

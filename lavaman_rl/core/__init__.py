@@ -1,0 +1,4 @@
+"""The pipeline core shared by training and evaluation: checkpoints (``checkpoint``), mixed precision
+(``precision``), learning-rate schedules (``schedules``) and the pretext-task metrics
+(``pretext_metrics``). It imports only the layers below it (keys, atomic writes, images, text,
+modules, envs, data, viz), never ``train``, ``evaluate`` or ``studies``."""
