@@ -68,12 +68,12 @@ def profile(init: str | None, demos: str, cfg: FinetuneConfig, steps: int, warmu
         rec["batch sampling"] = 1e3 * (time.perf_counter() - t)
         t = time.perf_counter()
         img, hgt, (pp, qp), _ = augment_batch(td.get(keys.OBS_IMAGE), td.get(keys.OBS_HEIGHT),
-                                              [td.get(("label", "pick")), td.get(("label", "place"))],
+                                              [td.get(keys.LABEL_PICK), td.get(keys.LABEL_PLACE)],
                                               cfg.max_angle, cfg.max_shift, generator=gen)
         td.set(keys.OBS_IMAGE, img)
         td.set(keys.OBS_HEIGHT, hgt)
-        td.set(("label", "pick"), pp)
-        td.set(("label", "place"), qp)
+        td.set(keys.LABEL_PICK, pp)
+        td.set(keys.LABEL_PLACE, qp)
         td.set(keys.AFFORD_PICK_PIX, pp)
         rec["augmentation"] = 1e3 * (time.perf_counter() - t)
         t = time.perf_counter()

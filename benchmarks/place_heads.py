@@ -71,7 +71,7 @@ def s_per_train_step(model, data: AffordanceDemos, cfg: dict, n: int = 5) -> flo
     ts = []
     for i in range(n + 1):
         td = data.batch(torch.randint(len(data), (cfg["batch_size"],), generator=gen).tolist())
-        td.set(keys.AFFORD_PICK_PIX, td.get(("label", "pick")))
+        td.set(keys.AFFORD_PICK_PIX, td.get(keys.LABEL_PICK))
         t0 = time.perf_counter()
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg["bf16"]):
             model(td)

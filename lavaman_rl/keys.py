@@ -13,10 +13,10 @@ GOAL_IMAGE = ("goal", "image")  # uint8 [*B, 3, H, W] goal RGB (pretraining pair
 
 # model intermediates
 TEXT_TOKENS = ("lavaman", "text_tokens")  # float [B, L, Dt]
-TEXT_MASK = ("lavaman", "text_mask")  # bool [B, L], True = real token
+TEXT_VALID = ("lavaman", "text_valid")  # bool [B, L], True = real token
 START_TOKENS = ("lavaman", "start_tokens")  # float [B, N, D]
 GOAL_TOKENS = ("lavaman", "goal_tokens")  # float [B, N, D] encoded visible goal patches (masked rows unused)
-GOAL_MASK = ("lavaman", "goal_mask")  # bool [B, N], True = hidden
+GOAL_HIDDEN = ("lavaman", "goal_hidden")  # bool [B, N], True = hidden
 FUSED = ("lavaman", "fused")  # float [B, N, D]
 FUSED_TEXT = ("lavaman", "fused_text")  # float [B, L, D]
 DECODED = ("lavaman", "decoded")  # float [B, N, Dd]
@@ -33,6 +33,12 @@ ACTION = "action"  # float32 [*B, A] continuous control (Franka Kitchen)
 AFFORD_PICK = ("affordance", "pick")  # float32 [B, H, W]
 AFFORD_PLACE = ("affordance", "place")  # float32 [B, R, H, W]
 
+# fine-tuning labels of a demonstration step (lavaman_rl.train.affordance.AffordanceDemos)
+LABEL_PICK = ("label", "pick")  # long [B, 2] (row, col) demonstrated pick pixel
+LABEL_PLACE = ("label", "place")  # long [B, 2] (row, col) demonstrated place pixel
+LABEL_ROT = ("label", "rot")  # long [B] rotation bin of place_yaw - pick_yaw
+LABEL_GOAL_IMAGE = ("label", "goal_image")  # uint8 [B, 3, H, W] the observation after the step's action
+
 # env bookkeeping (flat in _step output, under "next" in rollouts)
 REWARD = "reward"
 DONE = "done"
@@ -41,7 +47,7 @@ TRUNCATED = "truncated"
 SUCCESS = "success"
 EMBEDDING = ("lavaman", "embedding")  # float [B, E] frozen feature for policies
 AFFORD_PICK_PIX = ("affordance", "pick_pix")  # long [B, 2] (row, col) pick the place map is conditioned on
-START_MASK = ("lavaman", "start_mask")  # bool [B, N], True = hidden (only the mask_start_ratio ablation)
+START_HIDDEN = ("lavaman", "start_hidden")  # bool [B, N], True = hidden (only the mask_start_ratio ablation)
 START_CLS = ("lavaman", "start_cls")  # float [B, 1, D] encoded cls token of the start image (cls_token presets)
 GOAL_CLS = ("lavaman", "goal_cls")  # float [B, 1, D] encoded cls token of the goal image (cls_token presets)
 FUSED_CLS = ("lavaman", "fused_cls")  # float [B, 1, D] start cls token after fusion (cls_token presets)

@@ -49,11 +49,11 @@ class DecoderBlock(nn.Module):
 
 
 class GoalDecoder(TensorDictModuleBase):
-    """Reads ``GOAL_TOKENS [B,N,D]``, ``GOAL_MASK [B,N]``, ``FUSED [B,N,D]`` (optional
-    ``START_MASK``; with ``text_memory`` also ``TEXT_TOKENS``/``TEXT_MASK``, appended to the
+    """Reads ``GOAL_TOKENS [B,N,D]``, ``GOAL_HIDDEN [B,N]``, ``FUSED [B,N,D]`` (optional
+    ``START_HIDDEN``; with ``text_memory`` also ``TEXT_TOKENS``/``TEXT_VALID``, appended to the
     cross-attention memory — the "w/o fusion" ablation). Writes ``DECODED [B,N,Dd]``."""
 
-    in_keys = [keys.OBS_IMAGE, keys.GOAL_TOKENS, keys.GOAL_MASK, keys.FUSED, keys.START_MASK, keys.TEXT_TOKENS, keys.TEXT_MASK]
+    in_keys = [keys.OBS_IMAGE, keys.GOAL_TOKENS, keys.GOAL_HIDDEN, keys.FUSED, keys.START_HIDDEN, keys.TEXT_TOKENS, keys.TEXT_VALID]
     out_keys = [keys.DECODED]
 
     def __init__(self, enc_dim: int, dim: int, depth: int, heads: int, patch: int, mlp_ratio: float = 4.0,
@@ -71,18 +71,18 @@ class GoalDecoder(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         fused = td.get(keys.FUSED)
-        hidden = td.get(keys.GOAL_MASK)
+        hidden = td.get(keys.GOAL_HIDDEN)
         gh, gw = grid_of(td.get(keys.OBS_IMAGE), self.patch, "OBS_IMAGE")
         goal = self.goal_embed(td.get(keys.GOAL_TOKENS))
         pos = self.pos((gh, gw), goal).to(goal.dtype)
         x = torch.where(hidden[..., None], self.mask_token.to(goal.dtype), goal) + pos
         mem = self.mem_embed(fused)
         mem = mem + pos.to(mem.dtype)
-        start_mask = td.get(keys.START_MASK, None)
+        start_mask = td.get(keys.START_HIDDEN, None)
         valid = None if start_mask is None else ~start_mask
         if self.text_embed is not None:
             txt = self.text_embed(td.get(keys.TEXT_TOKENS))
-            txt_valid = td.get(keys.TEXT_MASK)
+            txt_valid = td.get(keys.TEXT_VALID)
             mem = torch.cat([mem, txt.to(mem.dtype)], dim=1)
             start_valid = valid if valid is not None else torch.ones(hidden.shape, dtype=torch.bool, device=hidden.device)
             valid = torch.cat([start_valid, txt_valid], dim=1)
@@ -127,15 +127,15 @@ class StartStreamBlock(nn.Module):
 
 
 class StartStreamDecoder(TensorDictModuleBase):
-    """The reference code's decoder. Reads ``GOAL_TOKENS [B,N,D]``, ``GOAL_MASK [B,N]``, ``FUSED
-    [B,N,D]`` (optional ``START_MASK``; with ``with_cls`` also ``FUSED_CLS``/``GOAL_CLS [B,1,D]``, which
+    """The reference code's decoder. Reads ``GOAL_TOKENS [B,N,D]``, ``GOAL_HIDDEN [B,N]``, ``FUSED
+    [B,N,D]`` (optional ``START_HIDDEN``; with ``with_cls`` also ``FUSED_CLS``/``GOAL_CLS [B,1,D]``, which
     run in front of the patches with a zero position; with ``text_dim`` also ``TEXT_TOKENS``/
-    ``TEXT_MASK``, projected to ``Dd`` and attended by the start stream — the "w/o fusion"
+    ``TEXT_VALID``, projected to ``Dd`` and attended by the start stream — the "w/o fusion"
     ablation). Writes ``DECODED [B,N,Dd]``: the layer-normed start stream, without the cls row.
     ``shuffle_start``: the start tokens enter in a random order per sample (see the module docstring),
     drawn from ``generator`` when set."""
 
-    in_keys = [keys.OBS_IMAGE, keys.GOAL_TOKENS, keys.GOAL_MASK, keys.FUSED, keys.START_MASK, keys.TEXT_TOKENS, keys.TEXT_MASK]
+    in_keys = [keys.OBS_IMAGE, keys.GOAL_TOKENS, keys.GOAL_HIDDEN, keys.FUSED, keys.START_HIDDEN, keys.TEXT_TOKENS, keys.TEXT_VALID]
     out_keys = [keys.DECODED]
 
     def __init__(self, enc_dim: int, dim: int, depth: int, heads: int, patch: int, mlp_ratio: float = 4.0,
@@ -155,13 +155,13 @@ class StartStreamDecoder(TensorDictModuleBase):
             self.in_keys = [*self.in_keys, keys.FUSED_CLS, keys.GOAL_CLS]
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        hidden = td.get(keys.GOAL_MASK)
+        hidden = td.get(keys.GOAL_HIDDEN)
         grid = grid_of(td.get(keys.OBS_IMAGE), self.patch, "OBS_IMAGE")
         goal = self.embed(td.get(keys.GOAL_TOKENS))
         pos = self.pos(grid, goal).to(goal.dtype)
         goal = torch.where(hidden[..., None], self.mask_token.to(goal.dtype), goal) + pos
         start = self.embed(td.get(keys.FUSED))
-        start_mask = td.get(keys.START_MASK, None)
+        start_mask = td.get(keys.START_HIDDEN, None)
         valid = None if start_mask is None else ~start_mask
         if self.shuffle_start:
             order = torch.rand(hidden.shape, generator=self.generator, device=hidden.device).argsort(1)
@@ -175,7 +175,7 @@ class StartStreamDecoder(TensorDictModuleBase):
                 valid = torch.cat([valid.new_ones(valid.shape[0], 1), valid], 1)
         txt = txt_valid = None
         if self.text_embed is not None:
-            txt, txt_valid = self.text_embed(td.get(keys.TEXT_TOKENS)), td.get(keys.TEXT_MASK)
+            txt, txt_valid = self.text_embed(td.get(keys.TEXT_TOKENS)), td.get(keys.TEXT_VALID)
         for blk in self.blocks:
             start, goal = blk(start, goal, valid, txt, txt_valid)
         out = self.norm(start)

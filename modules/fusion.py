@@ -50,13 +50,13 @@ class BiFusionBlock(nn.Module):
 
 
 class Fusion(TensorDictModuleBase):
-    """Reads ``START_TOKENS [B,N,D]``, ``TEXT_TOKENS [B,L,Dt]``, ``TEXT_MASK [B,L]`` (and
-    ``START_MASK`` when present: hidden start rows are not attended). Text is projected to ``D`` by a
+    """Reads ``START_TOKENS [B,N,D]``, ``TEXT_TOKENS [B,L,Dt]``, ``TEXT_VALID [B,L]`` (and
+    ``START_HIDDEN`` when present: hidden start rows are not attended). Text is projected to ``D`` by a
     trainable linear. Writes ``FUSED [B,N,D]`` and ``FUSED_TEXT [B,L,D]`` (rows at text padding are
     meaningless; the last block's text update feeds only ``FUSED_TEXT``, e.g. for heads that read
     the fused text). ``depth=0`` passes the start tokens through (the "w/o fusion" ablation)."""
 
-    in_keys = [keys.START_TOKENS, keys.TEXT_TOKENS, keys.TEXT_MASK, keys.START_MASK]
+    in_keys = [keys.START_TOKENS, keys.TEXT_TOKENS, keys.TEXT_VALID, keys.START_HIDDEN]
     out_keys = [keys.FUSED, keys.FUSED_TEXT]
 
     def __init__(self, dim: int, text_dim: int, depth: int, heads: int, mlp_ratio: float = 4.0):
@@ -67,9 +67,9 @@ class Fusion(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         img = td.get(keys.START_TOKENS)
-        txt_valid = td.get(keys.TEXT_MASK)
+        txt_valid = td.get(keys.TEXT_VALID)
         txt = self.text_proj(td.get(keys.TEXT_TOKENS))
-        start_mask = td.get(keys.START_MASK, None)
+        start_mask = td.get(keys.START_HIDDEN, None)
         img_valid = None if start_mask is None else ~start_mask
         for blk in self.blocks:
             img, txt = blk(img, txt, txt_valid, img_valid)
@@ -134,15 +134,15 @@ class BiAttentionFusion(TensorDictModuleBase):
     """Stack of :class:`BiAttentionBlock` on the start tokens (the ``ref`` and ``b16`` presets).
 
     Reads ``START_TOKENS [B,N,D]``, ``TEXT_TOKENS [B,L,Dt]`` (used at their own width, no projection),
-    ``TEXT_MASK [B,L]`` (only with ``text_mask``; without it every text row is attended, padding
-    included, as in the reference code), ``START_MASK`` when present, and with ``with_cls`` the
+    ``TEXT_VALID [B,L]`` (only with ``text_mask``; without it every text row is attended, padding
+    included, as in the reference code), ``START_HIDDEN`` when present, and with ``with_cls`` the
     ``START_CLS [B,1,D]`` token, fused with the patches. Writes ``FUSED [B,N,D]`` (no final
     LayerNorm), ``FUSED_TEXT [B,L,Dt]`` and with ``with_cls`` ``FUSED_CLS [B,1,D]``. The last block has no
     text update (nothing after it reads one), so ``FUSED_TEXT`` is the text as that block read it.
     ``depth=0`` passes the tokens through.
     """
 
-    in_keys = [keys.START_TOKENS, keys.TEXT_TOKENS, keys.TEXT_MASK, keys.START_MASK]
+    in_keys = [keys.START_TOKENS, keys.TEXT_TOKENS, keys.TEXT_VALID, keys.START_HIDDEN]
     out_keys = [keys.FUSED, keys.FUSED_TEXT]
 
     def __init__(self, dim: int, text_dim: int, depth: int, heads: int, mlp_ratio: float = 0.0,
@@ -158,8 +158,8 @@ class BiAttentionFusion(TensorDictModuleBase):
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         img = td.get(keys.START_TOKENS)
         txt = td.get(keys.TEXT_TOKENS)
-        txt_valid = td.get(keys.TEXT_MASK) if self.text_mask else None
-        start_mask = td.get(keys.START_MASK, None)
+        txt_valid = td.get(keys.TEXT_VALID) if self.text_mask else None
+        start_mask = td.get(keys.START_HIDDEN, None)
         img_valid = None if start_mask is None else ~start_mask
         if self.with_cls:
             img = torch.cat([td.get(keys.START_CLS), img], 1)

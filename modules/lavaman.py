@@ -139,8 +139,8 @@ PRESETS: dict[str, dict] = {
 class LavaMan(TensorDictSequential):
     """text → masker → encoder → fusion → decoder → head. Input: ``OBS_IMAGE`` uint8 ``[B,3,H,W]``,
     ``INSTRUCTION`` (B strings), optional ``GOAL_IMAGE`` (absent → goal fully masked) and
-    ``GOAL_MASK`` (used instead of sampling). Outputs: the ``("lavaman", ...)`` keys of ``lavaman_rl/keys.py``.
-    Pass a fresh tensordict per call: a ``GOAL_MASK`` left from a previous call is reused."""
+    ``GOAL_HIDDEN`` (used instead of sampling). Outputs: the ``("lavaman", ...)`` keys of ``lavaman_rl/keys.py``.
+    Pass a fresh tensordict per call: a ``GOAL_HIDDEN`` left from a previous call is reused."""
 
     def __init__(self, config: LavaManConfig, text: TextEncoder, masker: GoalMasker, encoder: SiameseViT,
                  fusion: Fusion, decoder: GoalDecoder, head: GoalImageHead):

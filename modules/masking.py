@@ -37,18 +37,18 @@ def sample_mask(batch: int, n: int, ratio: float, generator: torch.Generator | N
 
 
 class GoalMasker(TensorDictModuleBase):
-    """Writes ``GOAL_MASK`` bool ``[B, N]`` (True = hidden).
+    """Writes ``GOAL_HIDDEN`` bool ``[B, N]`` (True = hidden).
 
-    * ``GOAL_MASK`` already in the input: validated and kept (not resampled).
+    * ``GOAL_HIDDEN`` already in the input: validated and kept (not resampled).
     * no ``GOAL_IMAGE``: fully masked (inference).
     * otherwise: ``round(mask_ratio * N)`` hidden per row, drawn from ``generator`` when set.
 
     ``mask_start_ratio > 0`` (ablation "no asymmetric masking", paper Fig. 6a) also writes
-    ``START_MASK`` with that ratio, only when a goal image is present (pre-training).
+    ``START_HIDDEN`` with that ratio, only when a goal image is present (pre-training).
     """
 
-    in_keys = [keys.OBS_IMAGE, keys.GOAL_IMAGE, keys.GOAL_MASK]
-    out_keys = [keys.GOAL_MASK, keys.START_MASK]
+    in_keys = [keys.OBS_IMAGE, keys.GOAL_IMAGE, keys.GOAL_HIDDEN]
+    out_keys = [keys.GOAL_HIDDEN, keys.START_HIDDEN]
 
     def __init__(self, patch: int, mask_ratio: float = 0.95, mask_start_ratio: float = 0.0,
                  generator: torch.Generator | None = None):
@@ -62,20 +62,20 @@ class GoalMasker(TensorDictModuleBase):
         img = td.get(keys.OBS_IMAGE)
         gh, gw = grid_of(img, self.patch, "OBS_IMAGE")
         b, n, dev = img.shape[0], gh * gw, img.device
-        mask = td.get(keys.GOAL_MASK, None)
+        mask = td.get(keys.GOAL_HIDDEN, None)
         has_goal = keys.GOAL_IMAGE in td.keys(include_nested=True)
         if mask is not None:
             if mask.dtype != torch.bool or tuple(mask.shape) != (b, n):
-                raise ValueError(f"GOAL_MASK must be bool [B, N] = [{b}, {n}], got {mask.dtype} {list(mask.shape)}")
+                raise ValueError(f"GOAL_HIDDEN must be bool [B, N] = [{b}, {n}], got {mask.dtype} {list(mask.shape)}")
             if not has_goal and not bool(mask.all()):
-                raise ValueError("GOAL_MASK marks visible goal patches but the input has no GOAL_IMAGE")
+                raise ValueError("GOAL_HIDDEN marks visible goal patches but the input has no GOAL_IMAGE")
         elif not has_goal:
             mask = torch.ones(b, n, dtype=torch.bool, device=dev)
         else:
             mask = sample_mask(b, n, self.mask_ratio, self.generator, dev)
-        td.set(keys.GOAL_MASK, mask)
-        if self.mask_start_ratio > 0 and has_goal and keys.START_MASK not in td.keys(include_nested=True):
+        td.set(keys.GOAL_HIDDEN, mask)
+        if self.mask_start_ratio > 0 and has_goal and keys.START_HIDDEN not in td.keys(include_nested=True):
             if self.mask_start_ratio >= 1.0:
                 raise ValueError("mask_start_ratio must be < 1 (the start image needs visible patches)")
-            td.set(keys.START_MASK, sample_mask(b, n, self.mask_start_ratio, self.generator, dev))
+            td.set(keys.START_HIDDEN, sample_mask(b, n, self.mask_start_ratio, self.generator, dev))
         return td

@@ -58,7 +58,7 @@ def instructions_from(td: TensorDictBase) -> list[str]:
 
 class TextEncoder(TensorDictModuleBase):
     """Frozen text tower with a per-string cache. Reads ``INSTRUCTION``, writes ``TEXT_TOKENS``
-    ``[B, L, dim]`` float32 and ``TEXT_MASK`` ``[B, L]`` bool.
+    ``[B, L, dim]`` float32 and ``TEXT_VALID`` ``[B, L]`` bool.
 
     Subclasses implement ``_embed(texts) -> (tokens [B, L, dim], mask [B, L])`` and set ``dim`` and
     ``spec`` (a string :func:`make_text_encoder` rebuilds the encoder from, stored in configs).
@@ -68,7 +68,7 @@ class TextEncoder(TensorDictModuleBase):
     """
 
     in_keys = [keys.INSTRUCTION]
-    out_keys = [keys.TEXT_TOKENS, keys.TEXT_MASK]
+    out_keys = [keys.TEXT_TOKENS, keys.TEXT_VALID]
     dim: int = 0
     spec: str = ""
 
@@ -157,7 +157,7 @@ class TextEncoder(TensorDictModuleBase):
             dev = td.get(keys.OBS_IMAGE).device
             tokens, mask = tokens.to(dev), mask.to(dev)
         td.set(keys.TEXT_TOKENS, tokens)
-        td.set(keys.TEXT_MASK, mask)
+        td.set(keys.TEXT_VALID, mask)
         return td
 
 

@@ -229,16 +229,16 @@ class ViTEncoder(nn.Module):
 
 
 class SiameseViT(TensorDictModuleBase):
-    """Encodes the start image (all patches, or the visible ones when ``START_MASK`` is present) and
+    """Encodes the start image (all patches, or the visible ones when ``START_HIDDEN`` is present) and
     the visible goal patches with one shared :class:`ViTEncoder`.
 
-    Reads ``OBS_IMAGE`` uint8 ``[B,3,H,W]``, optional ``GOAL_IMAGE`` and ``GOAL_MASK [B,N]``, optional
-    ``START_MASK``. Writes ``START_TOKENS [B,N,D]`` and ``GOAL_TOKENS [B,N,D]`` (zero at hidden rows;
+    Reads ``OBS_IMAGE`` uint8 ``[B,3,H,W]``, optional ``GOAL_IMAGE`` and ``GOAL_HIDDEN [B,N]``, optional
+    ``START_HIDDEN``. Writes ``START_TOKENS [B,N,D]`` and ``GOAL_TOKENS [B,N,D]`` (zero at hidden rows;
     zero everywhere without a goal image). With ``cls_token`` also ``START_CLS [B,1,D]`` and
     ``GOAL_CLS [B,1,D]`` (without visible goal patches: the cls token encoded alone).
     """
 
-    in_keys = [keys.OBS_IMAGE, keys.GOAL_IMAGE, keys.GOAL_MASK, keys.START_MASK]
+    in_keys = [keys.OBS_IMAGE, keys.GOAL_IMAGE, keys.GOAL_HIDDEN, keys.START_HIDDEN]
     out_keys = [keys.START_TOKENS, keys.GOAL_TOKENS]
 
     def __init__(self, patch: int, dim: int, depth: int, heads: int, mlp_ratio: float = 4.0,
@@ -254,8 +254,8 @@ class SiameseViT(TensorDictModuleBase):
         start = td.get(keys.OBS_IMAGE)
         check_image(start, "observation image OBS_IMAGE")
         grid = grid_of(start, self.vit.patch, "OBS_IMAGE")
-        start_tokens = self.vit(normalize(start, self.pixel_norm), td.get(keys.START_MASK, None))
-        goal_mask = td.get(keys.GOAL_MASK, None)
+        start_tokens = self.vit(normalize(start, self.pixel_norm), td.get(keys.START_HIDDEN, None))
+        goal_mask = td.get(keys.GOAL_HIDDEN, None)
         goal = td.get(keys.GOAL_IMAGE, None)
         has_cls = self.vit.cls_token is not None
         if goal is None or goal_mask is None or bool(goal_mask.all()):
@@ -267,7 +267,7 @@ class SiameseViT(TensorDictModuleBase):
             if goal.shape != start.shape:
                 raise ValueError(f"GOAL_IMAGE shape {tuple(goal.shape)} must equal OBS_IMAGE shape {tuple(start.shape)}")
             if goal_mask.shape != (start.shape[0], grid[0] * grid[1]):
-                raise ValueError(f"GOAL_MASK must be bool [B, N] = {[start.shape[0], grid[0] * grid[1]]}, got {list(goal_mask.shape)}")
+                raise ValueError(f"GOAL_HIDDEN must be bool [B, N] = {[start.shape[0], grid[0] * grid[1]]}, got {list(goal_mask.shape)}")
             goal_tokens = self.vit(normalize(goal, self.pixel_norm), goal_mask)
         if has_cls:  # row 0 of both streams is the cls token
             td.set(keys.START_CLS, start_tokens[:, :1])

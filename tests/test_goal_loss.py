@@ -32,24 +32,23 @@ def _goal_loss(model, td) -> float:
 
 
 def test_batch_carries_the_next_observation(demos):
-    from lavaman_rl.train.affordance import GOAL_LABEL
 
     td = demos.batch([0], goal=True)
     episode = demos.episodes[demos.index[0][0]][0]
-    assert torch.equal(td.get(GOAL_LABEL)[0], episode.get(("next", *keys.OBS_IMAGE))[demos.index[0][1]])
-    assert not torch.equal(td.get(GOAL_LABEL), td.get(keys.OBS_IMAGE))  # the action moved something
-    assert GOAL_LABEL not in demos.batch([0]).keys(include_nested=True)
+    assert torch.equal(td.get(keys.LABEL_GOAL_IMAGE)[0], episode.get(("next", *keys.OBS_IMAGE))[demos.index[0][1]])
+    assert not torch.equal(td.get(keys.LABEL_GOAL_IMAGE), td.get(keys.OBS_IMAGE))  # the action moved something
+    assert keys.LABEL_GOAL_IMAGE not in demos.batch([0]).keys(include_nested=True)
 
 
 def test_augmentation_moves_the_goal_with_the_observation(demos):
-    from lavaman_rl.train.affordance import GOAL_LABEL, augment_demo_batch
+    from lavaman_rl.train.affordance import augment_demo_batch
 
     td = demos.batch([0, 1], goal=True)
-    td.set(GOAL_LABEL, td.get(keys.OBS_IMAGE).clone())  # goal == observation before the transform ...
+    td.set(keys.LABEL_GOAL_IMAGE, td.get(keys.OBS_IMAGE).clone())  # goal == observation before the transform ...
     before = td.get(keys.OBS_IMAGE).clone()
     augment_demo_batch(td, 3.14, 0.1, torch.Generator().manual_seed(0))
     assert not torch.equal(td.get(keys.OBS_IMAGE), before)
-    assert torch.equal(td.get(GOAL_LABEL), td.get(keys.OBS_IMAGE))  # ... and after it
+    assert torch.equal(td.get(keys.LABEL_GOAL_IMAGE), td.get(keys.OBS_IMAGE))  # ... and after it
 
 
 def test_goal_loss_trains_the_goal_prediction(demos, tmp_path):

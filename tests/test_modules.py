@@ -74,17 +74,17 @@ def test_shapes(tiny, size, b):
     h, w = size
     n, cfg = (h // 16) * (w // 16), tiny.config
     td = tiny(batch(b, h, w))
-    expect = {keys.START_TOKENS: (b, n, cfg.width), keys.GOAL_TOKENS: (b, n, cfg.width), keys.GOAL_MASK: (b, n),
+    expect = {keys.START_TOKENS: (b, n, cfg.width), keys.GOAL_TOKENS: (b, n, cfg.width), keys.GOAL_HIDDEN: (b, n),
               keys.FUSED: (b, n, cfg.width), keys.DECODED: (b, n, cfg.decoder_width),
               keys.GOAL_PATCH_PRED: (b, n, 16 * 16 * 3), keys.GOAL_PRED: (b, 3, h, w)}
     for k, shape in expect.items():
         assert tuple(td.get(k).shape) == shape, k
-    assert td.get(keys.TEXT_TOKENS).shape[::2] == (b, 384) and td.get(keys.TEXT_MASK).dtype == torch.bool
-    assert td.get(keys.GOAL_MASK).sum(1).tolist() == [hidden_count(0.95, n)] * b
-    assert keys.START_MASK not in td.keys(include_nested=True)  # the start image is never masked
+    assert td.get(keys.TEXT_TOKENS).shape[::2] == (b, 384) and td.get(keys.TEXT_VALID).dtype == torch.bool
+    assert td.get(keys.GOAL_HIDDEN).sum(1).tolist() == [hidden_count(0.95, n)] * b
+    assert keys.START_HIDDEN not in td.keys(include_nested=True)  # the start image is never masked
     # inference: no goal image -> fully masked goal, still a prediction
     inf = tiny(batch(b, h, w, goal=False))
-    assert bool(inf.get(keys.GOAL_MASK).all()) and inf.get(keys.GOAL_PRED).shape == (b, 3, h, w)
+    assert bool(inf.get(keys.GOAL_HIDDEN).all()) and inf.get(keys.GOAL_PRED).shape == (b, 3, h, w)
     assert tiny.head.to_uint8(inf.get(keys.GOAL_PRED)).dtype == torch.uint8
     feats = encoder_fusion(tiny)(batch(b, h, w, goal=False))
     assert feats.get(keys.FUSED).shape == (b, n, cfg.width)
@@ -100,7 +100,7 @@ def test_bad_inputs(tiny):
     with pytest.raises(KeyError, match="goal"):
         tiny.loss(batch(1, 64, 64, goal=False))
     td = batch(1, 64, 64, goal=False)
-    td.set(keys.GOAL_MASK, torch.zeros(1, 16, dtype=torch.bool))
+    td.set(keys.GOAL_HIDDEN, torch.zeros(1, 16, dtype=torch.bool))
     with pytest.raises(ValueError, match="no GOAL_IMAGE"):
         tiny(td)
     with pytest.raises(ValueError, match="unknown preset"):
@@ -130,24 +130,24 @@ def test_masking_exact_order_reproducible():
 
 def test_masker_in_model(tiny):
     tiny.masker.generator = torch.Generator().manual_seed(0)
-    m1 = tiny(batch(2, 64, 64)).get(keys.GOAL_MASK)
+    m1 = tiny(batch(2, 64, 64)).get(keys.GOAL_HIDDEN)
     tiny.masker.generator = torch.Generator().manual_seed(0)
-    assert torch.equal(m1, tiny(batch(2, 64, 64)).get(keys.GOAL_MASK))
+    assert torch.equal(m1, tiny(batch(2, 64, 64)).get(keys.GOAL_HIDDEN))
     tiny.masker.mask_ratio = 0.5
-    assert tiny(batch(2, 64, 64)).get(keys.GOAL_MASK).sum().item() == 2 * 8
+    assert tiny(batch(2, 64, 64)).get(keys.GOAL_HIDDEN).sum().item() == 2 * 8
     tiny.masker.mask_ratio, tiny.masker.generator = 0.95, None
     given = torch.zeros(2, 16, dtype=torch.bool)
     given[:, :3] = True
     td = batch(2, 64, 64)
-    td.set(keys.GOAL_MASK, given)
-    assert torch.equal(tiny(td).get(keys.GOAL_MASK), given)
+    td.set(keys.GOAL_HIDDEN, given)
+    assert torch.equal(tiny(td).get(keys.GOAL_HIDDEN), given)
 
 
 def test_goal_encoder_sees_only_visible_patches(tiny):
     tiny.eval()
     td = batch(2, 64, 64)
     mask = sample_mask(2, 16, 0.75, torch.Generator().manual_seed(0))
-    td.set(keys.GOAL_MASK, mask)
+    td.set(keys.GOAL_HIDDEN, mask)
     out = tiny(td.clone())
     goal = td.get(keys.GOAL_IMAGE).clone()
     patches = goal.view(2, 3, 4, 16, 4, 16).permute(0, 2, 4, 1, 3, 5).reshape(2, 16, -1)
@@ -164,14 +164,14 @@ def test_text_padding_invariance_and_cache(tiny):
     alone = tiny(batch(1, 64, 64, instr=[short], goal=False))
     both = tiny(TensorDict({keys.OBS_IMAGE: alone.get(keys.OBS_IMAGE).expand(2, -1, -1, -1).clone(),
                             keys.INSTRUCTION: [short, long]}, batch_size=[2]))
-    assert both.get(keys.TEXT_MASK)[0].sum() < both.get(keys.TEXT_MASK).shape[1]  # row 0 is padded
+    assert both.get(keys.TEXT_VALID)[0].sum() < both.get(keys.TEXT_VALID).shape[1]  # row 0 is padded
     assert torch.allclose(alone.get(keys.FUSED)[0], both.get(keys.FUSED)[0], atol=1e-5)
     assert torch.allclose(alone.get(keys.GOAL_PRED)[0], both.get(keys.GOAL_PRED)[0], atol=1e-5)
     # padded rows with arbitrary values and a longer L change nothing in the fusion output
     td = alone.clone()
-    tok, msk = td.get(keys.TEXT_TOKENS), td.get(keys.TEXT_MASK)
+    tok, msk = td.get(keys.TEXT_TOKENS), td.get(keys.TEXT_VALID)
     td.set(keys.TEXT_TOKENS, torch.cat([tok, torch.randn(1, 5, tok.shape[-1])], 1))
-    td.set(keys.TEXT_MASK, torch.cat([msk, torch.zeros(1, 5, dtype=torch.bool)], 1))
+    td.set(keys.TEXT_VALID, torch.cat([msk, torch.zeros(1, 5, dtype=torch.bool)], 1))
     assert torch.allclose(tiny.fusion(td).get(keys.FUSED), alone.get(keys.FUSED), atol=1e-5)
     # the per-instruction cache answers repeated strings without running the tower
     text = HashText()
@@ -228,9 +228,9 @@ def test_ablation_switches():
     assert torch.equal(td.get(keys.FUSED), td.get(keys.START_TOKENS))
     sym = make_lavaman("tiny", text_encoder=text, mask_start_ratio=0.5)
     td = sym(batch(2, 64, 64))
-    assert td.get(keys.START_MASK).sum(1).tolist() == [8, 8]
-    assert float(td.get(keys.START_TOKENS)[td.get(keys.START_MASK)].detach().abs().sum()) == 0
-    assert keys.START_MASK not in sym(batch(2, 64, 64, goal=False)).keys(include_nested=True)
+    assert td.get(keys.START_HIDDEN).sum(1).tolist() == [8, 8]
+    assert float(td.get(keys.START_TOKENS)[td.get(keys.START_HIDDEN)].detach().abs().sum()) == 0
+    assert keys.START_HIDDEN not in sym(batch(2, 64, 64, goal=False)).keys(include_nested=True)
     sym.loss(batch(2, 64, 64)).backward()
 
 
@@ -260,7 +260,7 @@ def test_tiny_overfits_one_pair():
 def test_save_load_identical(tmp_path, tiny):
     tiny.eval()
     td = batch(2, 320, 160)
-    td.set(keys.GOAL_MASK, sample_mask(2, 200, 0.95, torch.Generator().manual_seed(0)))
+    td.set(keys.GOAL_HIDDEN, sample_mask(2, 200, 0.95, torch.Generator().manual_seed(0)))
     ref = tiny(td.clone())
     save_lavaman(tiny, tmp_path / "ckpt")
     cfg = json.loads((tmp_path / "ckpt" / "config.json").read_text())
@@ -363,7 +363,7 @@ def test_goal_residual_starts_at_copy_start(tmp_path):
     assert model.config.goal_residual and not make_config("tiny").goal_residual  # paper presets: off
     td = batch(2, 64, 32, seed=1)
     mask = sample_mask(2, 8, 0.75, torch.Generator().manual_seed(0))
-    td.set(keys.GOAL_MASK, mask)
+    td.set(keys.GOAL_HIDDEN, mask)
     out = model(td.clone())
     start = normalize(td.get(keys.OBS_IMAGE), model.config.pixel_norm)
     assert torch.equal(out.get(keys.GOAL_PRED), start)  # untrained model == copy the start image

@@ -101,7 +101,7 @@ def test_changed_weight_upweights_changed_patches(moved_pairs):
     start, goal = x[keys.OBS_IMAGE][None], x[keys.GOAL_IMAGE][None]
     copy = patchify(normalize(start), P)
     td = TensorDict({keys.OBS_IMAGE: start, keys.GOAL_IMAGE: goal, keys.GOAL_PATCH_PRED: copy,
-                     keys.GOAL_MASK: torch.ones(1, 8, dtype=torch.bool)}, batch_size=[1])
+                     keys.GOAL_HIDDEN: torch.ones(1, 8, dtype=torch.bool)}, batch_size=[1])
     plain = GoalImageHead(8, P).loss(td)
     weighted = GoalImageHead(8, P, changed_weight=9.0).loss(td)
     # copy-start errs only on the 2 changed of 8 patches: weights 10 vs 1 raise the mean error

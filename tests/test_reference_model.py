@@ -145,7 +145,7 @@ def test_ref_forward_and_every_parameter_gets_a_gradient():
     assert td.get(keys.START_CLS).shape == (1, 1, d) and td.get(keys.FUSED_CLS).shape == (1, 1, d)
     assert td.get(keys.FUSED).shape == (1, n, d) and td.get(keys.FUSED_TEXT).shape == (1, 77, 512)
     assert td.get(keys.DECODED).shape == (1, n, 512) and td.get(keys.GOAL_PRED).shape == (1, 3, 64, 64)
-    assert td.get(keys.GOAL_MASK).sum() == 15
+    assert td.get(keys.GOAL_HIDDEN).sum() == 15
     model.train()
     model.loss(batch(1, 64, 64)).backward()
     idle = [name for name, p in model.named_parameters() if p.requires_grad and (p.grad is None or not p.grad.any())]
@@ -154,7 +154,7 @@ def test_ref_forward_and_every_parameter_gets_a_gradient():
     model.eval()
     with torch.no_grad():
         out = model(batch(1, 64, 64, goal=False))
-    assert out.get(keys.GOAL_MASK).all() and out.get(keys.GOAL_CLS).abs().sum() > 0
+    assert out.get(keys.GOAL_HIDDEN).all() and out.get(keys.GOAL_CLS).abs().sum() > 0
 
 
 def test_ref_start_order_is_shuffled_like_the_reference():
@@ -218,7 +218,7 @@ def test_no_text_padding_mask_and_padding_features():
                          fusion_depth=2, decoder_width=32, decoder_depth=1, decoder_heads=4).eval()
     with torch.no_grad():
         td = model.fusion(model.encoder(model.masker(model.text(batch(1, 64, 64, instr="pick it", goal=False)))))
-        tok, mask = td.get(keys.TEXT_TOKENS), td.get(keys.TEXT_MASK)
+        tok, mask = td.get(keys.TEXT_TOKENS), td.get(keys.TEXT_VALID)
         assert tok.shape == (1, 77, 32) and mask.sum() == 2 and tok[0, 2:].abs().sum() > 0  # padding features kept
         fused = td.get(keys.FUSED).clone()
         td.set(keys.TEXT_TOKENS, torch.cat([tok[:, :2], torch.randn(1, 75, 32)], 1))
@@ -378,5 +378,5 @@ def test_ablations_with_reference_blocks(ablation):
         assert len(model.fusion.blocks) == 0 and hasattr(model.decoder.blocks[0], "cross_text")
         assert torch.equal(td.get(keys.FUSED), td.get(keys.START_TOKENS))
     else:
-        assert td.get(keys.START_MASK).sum(1).tolist() == [8, 8]
+        assert td.get(keys.START_HIDDEN).sum(1).tolist() == [8, 8]
     model.loss(batch(2, 64, 64)).backward()

@@ -104,7 +104,7 @@ def test_transport_head_learns_a_fixed_place_problem():
     td = TensorDict({
         keys.DECODED: torch.zeros(b, (h // 32) * (w // 32), 16),  # an uninformative backbone
         keys.OBS_IMAGE: img, keys.OBS_HEIGHT: hgt, keys.AFFORD_PICK_PIX: pick,
-        ("label", "pick"): pick, ("label", "place"): place, ("label", "rot"): torch.zeros(b, dtype=torch.long),
+        keys.LABEL_PICK: pick, keys.LABEL_PLACE: place, keys.LABEL_ROT: torch.zeros(b, dtype=torch.long),
     }, [b])
     opt = torch.optim.Adam(head.parameters(), lr=3e-3)
     losses = []

@@ -172,22 +172,22 @@ def generate_synthetic(root: str | os.PathLike, split: str, n_scenes: int, seed0
     return write_ocidref(root, split, examples, images)
 
 
-FEATURE_KEYS = (keys.FUSED, keys.FUSED_TEXT, keys.TEXT_MASK)  # what backbone_features keeps of the backbone output
+FEATURE_KEYS = (keys.FUSED, keys.FUSED_TEXT, keys.TEXT_VALID)  # what backbone_features keeps of the backbone output
 
 
 def backbone_features(backbone, dataset, batch: int = 32, desc: str = "features") -> TensorDict:
     """Frozen fused features of every example: TensorDict ``[n]`` with FUSED ``[n,N,D]``,
-    FUSED_TEXT ``[n,L,D]``, TEXT_MASK, GROUNDING_BOX and GROUNDING_CLUTTER (text padded to the longest)."""
+    FUSED_TEXT ``[n,L,D]``, TEXT_VALID, GROUNDING_BOX and GROUNDING_CLUTTER (text padded to the longest)."""
     parts = []
     loader = DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
     with torch.no_grad():
         for td in tqdm(loader, desc=desc, leave=False):
             out = backbone(td)
             parts.append({k: out.get(k) for k in (*FEATURE_KEYS, keys.GROUNDING_BOX, keys.GROUNDING_CLUTTER)})
-    length = max(p[keys.TEXT_MASK].shape[1] for p in parts)
+    length = max(p[keys.TEXT_VALID].shape[1] for p in parts)
     for p in parts:  # right-pad text to a common length (padding is masked out by the head)
-        pad = length - p[keys.TEXT_MASK].shape[1]
+        pad = length - p[keys.TEXT_VALID].shape[1]
         if pad:
             p[keys.FUSED_TEXT] = torch.nn.functional.pad(p[keys.FUSED_TEXT], (0, 0, 0, pad))
-            p[keys.TEXT_MASK] = torch.nn.functional.pad(p[keys.TEXT_MASK], (0, pad), value=False)
+            p[keys.TEXT_VALID] = torch.nn.functional.pad(p[keys.TEXT_VALID], (0, pad), value=False)
     return torch.cat([TensorDict(p, batch_size=[p[keys.FUSED].shape[0]]) for p in parts])

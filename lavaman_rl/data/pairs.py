@@ -453,5 +453,5 @@ def make_batch(start: torch.Tensor, goal: torch.Tensor, instructions: list[str],
     td = TensorDict({keys.OBS_IMAGE: start, keys.GOAL_IMAGE: goal}, batch_size=[b], device=start.device)
     td.set(keys.INSTRUCTION, NonTensorStack(*instructions, batch_size=[b]))
     if goal_mask is not None:
-        td.set(keys.GOAL_MASK, goal_mask)
+        td.set(keys.GOAL_HIDDEN, goal_mask)
     return td

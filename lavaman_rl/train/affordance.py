@@ -51,7 +51,6 @@ from lavaman_rl.modules.heads.affordance import (
 )
 from lavaman_rl.train.augment import augment_batch
 
-GOAL_LABEL = ("label", "goal_image")  # uint8 [B, 3, H, W]: the observation after the step's action
 
 __all__ = [
     "FinetuneConfig",
@@ -60,7 +59,6 @@ __all__ = [
     "affordance_loss",
     "goal_image_loss",
     "augment_demo_batch",
-    "GOAL_LABEL",
     "finetune",
     "list_checkpoints",
 ]
@@ -101,8 +99,8 @@ class AffordanceDemos:
     """Every step of the episodes in one or more ``DemoStore``\\ s, with its affordance labels.
 
     ``batch(idx)`` → TensorDict ``[B]`` with ``OBS_IMAGE`` uint8 ``[B, 3, H, W]``, ``OBS_HEIGHT``
-    ``[B, 1, H, W]``, ``INSTRUCTION``, ``("label", "pick")`` / ``("label", "place")`` long ``[B, 2]``
-    (row, col) and ``("label", "rot")`` long ``[B]``; with ``goal=True`` also ``GOAL_LABEL`` uint8
+    ``[B, 1, H, W]``, ``INSTRUCTION``, ``LABEL_PICK`` / ``LABEL_PLACE`` long ``[B, 2]``
+    (row, col) and ``LABEL_ROT`` long ``[B]``; with ``goal=True`` also ``LABEL_GOAL_IMAGE`` uint8
     ``[B, 3, H, W]``, the observation after the step's action. Episodes stay memory-mapped.
     """
 
@@ -172,14 +170,14 @@ class AffordanceDemos:
                 keys.OBS_IMAGE: torch.stack(imgs).to(torch.uint8),
                 keys.OBS_HEIGHT: torch.stack(hgts).float(),
                 keys.INSTRUCTION: texts,
-                ("label", "pick"): self.pick_pix[ids],
-                ("label", "place"): self.place_pix[ids],
-                ("label", "rot"): self.rot[ids],
+                keys.LABEL_PICK: self.pick_pix[ids],
+                keys.LABEL_PLACE: self.place_pix[ids],
+                keys.LABEL_ROT: self.rot[ids],
             },
             batch_size=[len(idx)],
         )
         if goal:
-            out.set(GOAL_LABEL, torch.stack(goals).to(torch.uint8))
+            out.set(keys.LABEL_GOAL_IMAGE, torch.stack(goals).to(torch.uint8))
         return out
 
 
@@ -214,7 +212,7 @@ def affordance_loss(td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
     pick = td.get(keys.AFFORD_PICK).float()
     place = td.get(keys.AFFORD_PLACE).float()
     b, r, h, w = place.shape
-    lp, lq, rot = td.get(("label", "pick")), td.get(("label", "place")), td.get(("label", "rot"))
+    lp, lq, rot = td.get(keys.LABEL_PICK), td.get(keys.LABEL_PLACE), td.get(keys.LABEL_ROT)
     pick_t = lp[:, 0] * w + lp[:, 1]
     place_t = rot * (h * w) + lq[:, 0] * w + lq[:, 1]
     return F.cross_entropy(pick.reshape(b, -1), pick_t), F.cross_entropy(place.reshape(b, -1), place_t)
@@ -222,30 +220,30 @@ def affordance_loss(td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
 
 def augment_demo_batch(td: TensorDict, max_angle: float, max_shift: float, generator: torch.Generator) -> TensorDict:
     """One random SE(2) transform per sample applied in place to ``OBS_IMAGE``, ``OBS_HEIGHT``, the pick
-    and place labels and, when present, ``GOAL_LABEL`` (warped with the image as 6 channels)."""
+    and place labels and, when present, ``LABEL_GOAL_IMAGE`` (warped with the image as 6 channels)."""
     img = td.get(keys.OBS_IMAGE)
-    with_goal = GOAL_LABEL in td.keys(include_nested=True)
+    with_goal = keys.LABEL_GOAL_IMAGE in td.keys(include_nested=True)
     if with_goal:
-        img = torch.cat([img, td.get(GOAL_LABEL)], dim=1)
+        img = torch.cat([img, td.get(keys.LABEL_GOAL_IMAGE)], dim=1)
     img, hgt, (pp, qp), _ = augment_batch(
-        img, td.get(keys.OBS_HEIGHT), [td.get(("label", "pick")), td.get(("label", "place"))],
+        img, td.get(keys.OBS_HEIGHT), [td.get(keys.LABEL_PICK), td.get(keys.LABEL_PLACE)],
         max_angle, max_shift, generator=generator,
     )
     if with_goal:
-        td.set(GOAL_LABEL, img[:, 3:])
+        td.set(keys.LABEL_GOAL_IMAGE, img[:, 3:])
     td.set(keys.OBS_IMAGE, img[:, :3])
     td.set(keys.OBS_HEIGHT, hgt)
-    td.set(("label", "pick"), pp)
-    td.set(("label", "place"), qp)
+    td.set(keys.LABEL_PICK, pp)
+    td.set(keys.LABEL_PLACE, qp)
     return td
 
 
 def goal_image_loss(model: LavaManAffordance, td: TensorDict) -> torch.Tensor:
     """The backbone's pretext loss (masked-goal MSE, ``LavaMan.loss``) with ``OBS_IMAGE`` as the start
-    and ``GOAL_LABEL`` as the goal, both resized to the backbone's input size."""
+    and ``LABEL_GOAL_IMAGE`` as the goal, both resized to the backbone's input size."""
     size = model.backbone_size
     inp = TensorDict({keys.OBS_IMAGE: resize_uint8(td.get(keys.OBS_IMAGE), size), keys.INSTRUCTION: td.get(keys.INSTRUCTION),
-                      keys.GOAL_IMAGE: resize_uint8(td.get(GOAL_LABEL), size)}, batch_size=td.batch_size)
+                      keys.GOAL_IMAGE: resize_uint8(td.get(keys.LABEL_GOAL_IMAGE), size)}, batch_size=td.batch_size)
     return model.backbone.loss(inp)
 
 
@@ -361,7 +359,7 @@ def finetune(
             td = data.batch(idx, goal=with_goal)
             if cfg.augment:
                 augment_demo_batch(td, cfg.max_angle, cfg.max_shift, gen)
-            td.set(keys.AFFORD_PICK_PIX, td.get(("label", "pick")))
+            td.set(keys.AFFORD_PICK_PIX, td.get(keys.LABEL_PICK))
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 model(td)
                 l_goal = goal_image_loss(model, td).float() if with_goal else None

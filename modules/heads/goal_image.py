@@ -108,7 +108,7 @@ class GoalImageHead(TensorDictModuleBase):
 
     def loss(self, td: TensorDictBase) -> torch.Tensor:
         """Scalar MSE over the hidden goal patches (all patches when none is hidden), changed patches
-        weighted ``1 + changed_weight``. Needs ``GOAL_IMAGE``, ``GOAL_MASK``, ``GOAL_PATCH_PRED`` (and
+        weighted ``1 + changed_weight``. Needs ``GOAL_IMAGE``, ``GOAL_HIDDEN``, ``GOAL_PATCH_PRED`` (and
         ``OBS_IMAGE`` when ``changed_weight > 0``)."""
         goal = td.get(keys.GOAL_IMAGE, None)
         if goal is None:
@@ -116,7 +116,7 @@ class GoalImageHead(TensorDictModuleBase):
         check_image(goal, "goal image GOAL_IMAGE")
         pred = td.get(keys.GOAL_PATCH_PRED).float()
         err = (pred - self.target(goal)).pow(2).mean(-1)
-        hidden = td.get(keys.GOAL_MASK)
+        hidden = td.get(keys.GOAL_HIDDEN)
         w = hidden.float() if bool(hidden.any()) else torch.ones_like(err)
         if self.changed_weight > 0:
             changed = changed_patches(td.get(keys.OBS_IMAGE), goal, self.patch, self.change_threshold)

@@ -50,8 +50,8 @@ class BoxHead(nn.Module):
 
 
 def make_box_head(width: int, hidden: int = 256, heads: int = 4, text_width: int | None = None) -> TensorDictModule:
-    """:class:`BoxHead` reading ``FUSED``, ``FUSED_TEXT``, ``TEXT_MASK`` and writing ``GROUNDING_PRED``."""
-    return TensorDictModule(BoxHead(width, hidden, heads, text_width), in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_MASK],
+    """:class:`BoxHead` reading ``FUSED``, ``FUSED_TEXT``, ``TEXT_VALID`` and writing ``GROUNDING_PRED``."""
+    return TensorDictModule(BoxHead(width, hidden, heads, text_width), in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_VALID],
                             out_keys=[keys.GROUNDING_PRED])
 
 
