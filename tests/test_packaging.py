@@ -1,14 +1,11 @@
-"""The package layout: card top level on disk, namespaced imports, and the layering rules of the
-README ("Layers": networks and envs import neither each other nor the training, evaluation and
-Rerun layers; the networks not the data layer either)."""
-import ast
+"""The package layout: card top level on disk, namespaced imports, a wheel with the same names (the
+layers are tests/test_layering.py's)."""
 import shutil
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,28 +33,3 @@ def test_wheel_ships_the_same_names(tmp_path):
         for f in (ROOT / folder).rglob("*.py"):
             rel = f.relative_to(ROOT / folder).as_posix()
             assert f"{prefix}/{rel}" in names, f"{folder}/{rel} is not packaged (add its folder to pyproject packages)"
-
-
-def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
-    return names
-
-
-# what each layer must not import (README, "Layers")
-FORBIDDEN = {
-    "modules": ("lavaman_rl.envs", "lavaman_rl.train", "lavaman_rl.evaluate", "lavaman_rl.viz", "lavaman_rl.data", "lavaman_rl.transforms"),
-    "envs": ("lavaman_rl.modules", "lavaman_rl.train", "lavaman_rl.evaluate", "lavaman_rl.viz", "lavaman_rl.transforms"),
-}
-
-
-@pytest.mark.parametrize("layer", sorted(FORBIDDEN))
-def test_layering(layer):
-    for f in (ROOT / layer).rglob("*.py"):
-        bad = [m for m in _imports(f) if m.startswith(FORBIDDEN[layer])]
-        assert not bad, f"{f.relative_to(ROOT)} imports {bad}, which the README's layering forbids"
