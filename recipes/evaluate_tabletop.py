@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_json
 from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, select_checkpoint
-from lavaman_rl.train.affordance import list_checkpoints
+from lavaman_rl.core.checkpoint import list_checkpoints
 
 
 def resolve(path: str, tasks: list[str], n_val: int, method: str, mode: str) -> Path:
@@ -26,7 +26,7 @@ def resolve(path: str, tasks: list[str], n_val: int, method: str, mode: str) -> 
     p = Path(path)
     if (p / "head.json").is_file():
         return p
-    ckpts = list_checkpoints(p)
+    ckpts = list_checkpoints(p / "checkpoints")
     if not ckpts:
         raise FileNotFoundError(f"methods.{method}={path!r}: neither a checkpoint (head.json) nor a run dir with checkpoints/")
     if len(ckpts) == 1 or n_val <= 0:

@@ -167,7 +167,8 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
     from lavaman_rl.data.collect import collect_oracle_demos
     from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
     from lavaman_rl.modules import make_lavaman, save_lavaman
-    from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, list_checkpoints, read_metrics
+    from lavaman_rl.core.checkpoint import list_checkpoints
+    from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, read_metrics
 
     store = collect_oracle_demos("put-block-in-bowl", "train", 2, tmp_path / "demos", progress=False)
     assert len(store) == 2 and store.seeds() <= {0, 2, 4, 6}
@@ -184,7 +185,7 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
     assert res["put-block-in-bowl"]["n_episodes"] == 1 and res["checkpoint"].startswith("step_")
     lo, hi = res["put-block-in-bowl"]["score_interval"]  # one episode: the interval is its score
     assert lo == hi == res["put-block-in-bowl"]["score"]
-    assert [c.name for c in list_checkpoints(tmp_path / "run")] == ["step_000001", "step_000002"]
+    assert [c.name for c in list_checkpoints(tmp_path / "run" / "checkpoints")] == ["step_000001", "step_000002"]
     m = read_metrics(tmp_path / "run")
     assert [r["step"] for r in m] == [1, 2] and all(math.isfinite(r["loss"]) for r in m)
     assert json.loads((tmp_path / "run" / "results.json").read_text())["average"]["n_tasks"] == 1

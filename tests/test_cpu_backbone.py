@@ -9,7 +9,8 @@ from omegaconf import OmegaConf
 
 from lavaman_rl.modules import load_lavaman, make_lavaman, save_lavaman
 from lavaman_rl.modules.heads.affordance import load_affordance, native_cell_size
-from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, build_model, finetune, list_checkpoints, read_metrics
+from lavaman_rl.core.checkpoint import list_checkpoints
+from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, build_model, finetune, read_metrics
 
 torch.set_num_threads(1)
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
@@ -63,7 +64,7 @@ def test_default_finetune_config_fine_tunes_the_default_pretraining_output(tmp_p
     finetune(model, AffordanceDemos([store]), train, tmp_path / "ft", progress=False)
     metrics = read_metrics(tmp_path / "ft")
     assert [r["step"] for r in metrics] == [1, 2, 3] and all(r["loss"] == r["loss"] for r in metrics)
-    tuned = load_affordance(list_checkpoints(tmp_path / "ft")[-1])
+    tuned = load_affordance(list_checkpoints(tmp_path / "ft" / "checkpoints")[-1])
     assert tuned.backbone.config == load_lavaman(init).config
     before = load_lavaman(init).state_dict()
     moved = [k for k, v in tuned.backbone.state_dict().items() if not torch.equal(v, before[k])]

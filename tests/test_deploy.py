@@ -133,12 +133,12 @@ def test_wrong_workspace_pose_misses_the_pick():
 
 
 def test_trained_policy_checkpoint_through_the_pipeline(tmp_path, scene):
+    from lavaman_rl.core.checkpoint import save_checkpoint
     from lavaman_rl.modules.heads.affordance import save_affordance
     from lavaman_rl.train.affordance import build_model
 
     env, cams, frames, _, _ = scene
-    save_affordance(build_model(None, "tiny"), tmp_path / "run" / "checkpoints" / "step_000001")
-    (tmp_path / "run" / "checkpoints" / "step_000001" / "trainer.pt").write_bytes(b"")
+    save_checkpoint(tmp_path / "run" / "checkpoints", 1, build_model(None, "tiny"), write_model=save_affordance)
     policy = load_policy(tmp_path / "run")  # a fine-tuning run dir: its latest checkpoint
     plan = DeployPipeline(policy, cams, WORKSPACE_POSE).plan(frames, env.task.instruction)
     td = plan.td

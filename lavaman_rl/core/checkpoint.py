@@ -1,15 +1,18 @@
-"""Training checkpoints: safetensors weights + optimiser/scheduler/step/RNG state, written atomically.
+"""Training checkpoints of every trainer: the model + optimiser/scheduler/step/RNG state, written atomically.
 
 Layout of a checkpoint directory ``ckpt_dir/step_00001000/``::
 
     model.safetensors   trainable weights and buffers (frozen parameters such as the text tower
                         are rebuilt from the model config and not stored)
     config.json         the model config (``dataclasses.asdict(model.config)``) when it has one
-    train_state.pt      {"step", "optimizer", "scheduler", "rng", "extra"}
+    train_state.pt      {"step", "optimizer", "scheduler", "rng", "extra"}; "rng" is
+                        :func:`rng_state`'s layout (python, numpy, torch, named generators, cuda)
 
-Every checkpoint is written to a temporary directory and renamed into place, then ``latest``
-(a one-line file naming it) is replaced atomically; a crash never leaves a half checkpoint that
-``latest`` points to. ``keep`` bounds how many are kept.
+A trainer whose model has its own saved form passes ``write_model`` (the affordance fine-tuning
+writes ``save_affordance``'s directory, loadable by ``load_affordance``, in place of the first two
+files) and its own directory ``name``. Every checkpoint is written to a temporary directory and
+renamed into place, then ``latest`` (a one-line file naming it) is replaced atomically; a crash never
+leaves a half checkpoint that ``latest`` points to. ``keep`` bounds how many are kept.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import random
 import shutil
 import uuid
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -30,6 +34,7 @@ from lavaman_rl.atomic import atomic_write_text
 
 WEIGHTS = "model.safetensors"
 STATE = "train_state.pt"
+LEGACY_STATE = "trainer.pt"  # the fine-tuning state file of earlier runs (read for resuming)
 LATEST = "latest"
 
 
@@ -72,26 +77,41 @@ def trainable_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:
     return out
 
 
+def _write_weights(model: torch.nn.Module, directory: Path, step: int) -> None:
+    save_file(trainable_state_dict(model), str(directory / WEIGHTS), metadata={"step": str(step)})
+    cfg = getattr(model, "config", None)
+    if cfg is not None and dataclasses.is_dataclass(cfg):
+        (directory / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1, default=str))
+
+
+def train_state(step: int, optimizer=None, scheduler=None, generators: dict[str, torch.Generator] | None = None,
+                extra: dict | None = None) -> dict:
+    """What ``train_state.pt`` holds: ``{"step", "optimizer", "scheduler", "rng", "extra"}``."""
+    return {"step": step,
+            "optimizer": optimizer.state_dict() if optimizer is not None else None,
+            "scheduler": scheduler.state_dict() if scheduler is not None else None,
+            "rng": rng_state(generators), "extra": extra or {}}
+
+
 def save_checkpoint(ckpt_dir: str | os.PathLike, step: int, model: torch.nn.Module,
                     optimizer: torch.optim.Optimizer | None = None, scheduler=None,
                     generators: dict[str, torch.Generator] | None = None, extra: dict | None = None,
-                    keep: int | None = 3) -> Path:
-    """Write ``ckpt_dir/step_{step:08d}`` atomically and point ``latest`` at it; returns its path."""
+                    keep: int | None = 3, write_model: Callable[[torch.nn.Module, Path], object] | None = None,
+                    name: str | None = None) -> Path:
+    """Write ``ckpt_dir/<name>`` (default ``step_{step:08d}``) atomically and point ``latest`` at it;
+    returns its path. ``write_model(model, directory)`` replaces the default weights + config files."""
     ckpt_dir = Path(ckpt_dir)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
-    name = f"step_{step:08d}"
+    name = name or f"step_{step:08d}"
     final = ckpt_dir / name
     tmp = ckpt_dir / f".tmp-{name}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:
-        save_file(trainable_state_dict(model), str(tmp / WEIGHTS), metadata={"step": str(step)})
-        cfg = getattr(model, "config", None)
-        if cfg is not None and dataclasses.is_dataclass(cfg):
-            (tmp / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1, default=str))
-        torch.save({"step": step,
-                    "optimizer": optimizer.state_dict() if optimizer is not None else None,
-                    "scheduler": scheduler.state_dict() if scheduler is not None else None,
-                    "rng": rng_state(generators), "extra": extra or {}}, tmp / STATE)
+        if write_model is None:
+            _write_weights(model, tmp, step)
+        else:
+            write_model(model, tmp)
+        torch.save(train_state(step, optimizer, scheduler, generators, extra), tmp / STATE)
         if final.exists():
             shutil.rmtree(final)
         os.rename(tmp, final)
@@ -100,10 +120,19 @@ def save_checkpoint(ckpt_dir: str | os.PathLike, step: int, model: torch.nn.Modu
         raise
     atomic_write_text(ckpt_dir / LATEST, name + "\n")
     if keep is not None:
-        olds = sorted(p for p in ckpt_dir.glob("step_*") if p.is_dir())
-        for p in olds[:-keep]:
+        for p in list_checkpoints(ckpt_dir)[:-keep]:
             shutil.rmtree(p, ignore_errors=True)
     return final
+
+
+def list_checkpoints(ckpt_dir: str | os.PathLike) -> list[Path]:
+    """The complete checkpoints ``ckpt_dir/step_*`` (those with a train state), in step order."""
+    root = Path(ckpt_dir)
+    if not root.is_dir():
+        return []
+    found = [p for p in root.iterdir() if p.is_dir() and p.name.startswith("step_") and p.name[5:].isdigit()
+             and ((p / STATE).is_file() or (p / LEGACY_STATE).is_file())]
+    return sorted(found, key=lambda p: int(p.name[5:]))
 
 
 def latest_checkpoint(ckpt_dir: str | os.PathLike) -> Path | None:
@@ -144,12 +173,25 @@ def load_weights(path: str | os.PathLike, model: torch.nn.Module) -> None:
                        f"unexpected {sorted(unexpected)[:8]}")
 
 
-def load_checkpoint(path: str | os.PathLike, model: torch.nn.Module, optimizer=None, scheduler=None,
-                    generators: dict[str, torch.Generator] | None = None, restore_rng: bool = True) -> dict:
-    """Restore a checkpoint written by :func:`save_checkpoint`; returns its state dict (step, extra)."""
+def _legacy_state(path: Path) -> dict:
+    """A fine-tuning ``trainer.pt`` of earlier runs in :func:`train_state`'s layout."""
+    st = torch.load(path / LEGACY_STATE, map_location="cpu", weights_only=False)
+    return {"step": st["step"], "optimizer": st["optimizer"], "scheduler": None,
+            "rng": {"python": st["py_rng"], "numpy": st["np_rng"], "torch": st["torch_rng"],
+                    "generators": {"sample": st["gen_rng"]}},
+            "extra": {"config": st.get("config")}}
+
+
+def load_train_state(path: str | os.PathLike, optimizer=None, scheduler=None,
+                     generators: dict[str, torch.Generator] | None = None, restore_rng: bool = True) -> dict:
+    """Restore optimiser, scheduler and RNG state of a checkpoint; returns its train state (step, extra)."""
     path = Path(path)
-    load_weights(path, model)
-    st = torch.load(path / STATE, map_location="cpu", weights_only=False)
+    if (path / STATE).is_file():
+        st = torch.load(path / STATE, map_location="cpu", weights_only=False)
+    elif (path / LEGACY_STATE).is_file():
+        st = _legacy_state(path)
+    else:
+        raise FileNotFoundError(f"checkpoint {path} has no {STATE}")
     if optimizer is not None and st["optimizer"] is not None:
         optimizer.load_state_dict(st["optimizer"])
     if scheduler is not None and st["scheduler"] is not None:
@@ -157,6 +199,13 @@ def load_checkpoint(path: str | os.PathLike, model: torch.nn.Module, optimizer=N
     if restore_rng:
         set_rng_state(st["rng"], generators)
     return st
+
+
+def load_checkpoint(path: str | os.PathLike, model: torch.nn.Module, optimizer=None, scheduler=None,
+                    generators: dict[str, torch.Generator] | None = None, restore_rng: bool = True) -> dict:
+    """Restore a checkpoint written by :func:`save_checkpoint`; returns its state dict (step, extra)."""
+    load_weights(path, model)
+    return load_train_state(path, optimizer, scheduler, generators, restore_rng)
 
 
 def truncate_metrics(path: str | os.PathLike, max_step: int) -> None:

@@ -22,7 +22,9 @@ from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
+from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.workspace import BOUNDS
+from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.workspace import pixels_to_xyz, xy_to_pixels
 
@@ -36,13 +38,10 @@ __all__ = ["Plan", "DeployPipeline", "load_policy"]
 def load_policy(path: str | os.PathLike) -> AffordancePolicy:
     """A trained policy from a checkpoint dir (``head.json``, written by ``save_affordance``) or a
     fine-tuning run dir (the checkpoint its ``results.json`` names, else its latest checkpoint)."""
-    from lavaman_rl.modules.heads.affordance import load_affordance
-    from lavaman_rl.train.affordance import list_checkpoints
-
     p = Path(path)
     if (p / "head.json").is_file():
         return AffordancePolicy(load_affordance(p))
-    ckpts = list_checkpoints(p)
+    ckpts = list_checkpoints(p / "checkpoints")
     if not ckpts:
         raise FileNotFoundError(f"policy={str(path)!r}: neither a checkpoint dir (head.json) nor a fine-tuning "
                                 "run dir with checkpoints/step_*")

@@ -15,7 +15,8 @@ from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.evaluate.tabletop import evaluate_policy, load_results, select_checkpoint
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
-from lavaman_rl.train.affordance import AffordanceDemos, build_model, finetune, list_checkpoints
+from lavaman_rl.core.checkpoint import list_checkpoints
+from lavaman_rl.train.affordance import AffordanceDemos, build_model, finetune
 from lavaman_rl.viz.rerun_tabletop import TabletopRecorder
 
 __all__ = ["finetune_and_evaluate"]
@@ -54,7 +55,7 @@ def finetune_and_evaluate(
                         model_overrides=model_overrides, place_head=train_cfg.place_head)
     data = AffordanceDemos(stores, max_episodes=max_episodes)
     finetune(model, data, train_cfg, out, progress=progress, desc=f"finetune {method}")
-    ckpts = list_checkpoints(out)
+    ckpts = list_checkpoints(out / "checkpoints")
     if select_on_val and len(ckpts) > 1 and n_val > 0:
         val_path = out / "val.json"
         val = load_results(val_path) if val_path.is_file() else {}

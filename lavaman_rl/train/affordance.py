@@ -23,19 +23,17 @@ import json
 import math
 import os
 import random
-import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.core.checkpoint import truncate_metrics
+from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint, truncate_metrics
 from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.images import resize_uint8
@@ -60,7 +58,6 @@ __all__ = [
     "goal_image_loss",
     "augment_demo_batch",
     "finetune",
-    "list_checkpoints",
 ]
 
 
@@ -247,17 +244,6 @@ def goal_image_loss(model: LavaManAffordance, td: TensorDict) -> torch.Tensor:
     return model.backbone.loss(inp)
 
 
-def list_checkpoints(out_dir: str | os.PathLike) -> list[Path]:
-    """Saved checkpoints ``out_dir/checkpoints/step_XXXXXX`` in step order."""
-    root = Path(out_dir) / "checkpoints"
-    if not root.is_dir():
-        return []
-    return sorted(
-        (p for p in root.iterdir() if p.name.startswith("step_") and (p / "trainer.pt").is_file()),
-        key=lambda p: int(p.name[5:]),
-    )
-
-
 def _optimizer(model: LavaManAffordance, cfg: FinetuneConfig) -> torch.optim.Optimizer:
     groups = [{"params": list(model.head.parameters()), "lr": cfg.lr}]
     bb = [p for p in model.backbone.parameters() if p.requires_grad]
@@ -269,30 +255,9 @@ def _optimizer(model: LavaManAffordance, cfg: FinetuneConfig) -> torch.optim.Opt
 
 
 def _save(model, opt, step: int, out: Path, cfg: FinetuneConfig, gen: torch.Generator) -> Path:
-    root = out / "checkpoints"
-    root.mkdir(parents=True, exist_ok=True)
-    final = root / f"step_{step:06d}"
-    tmp = root / f".tmp_step_{step:06d}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    save_affordance(model, tmp)
-    torch.save(
-        {
-            "step": step,
-            "optimizer": opt.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "gen_rng": gen.get_state(),
-            "py_rng": random.getstate(),
-            "np_rng": np.random.get_state(),
-            "config": asdict(cfg),
-        },
-        tmp / "trainer.pt",
-    )
-    shutil.rmtree(final, ignore_errors=True)
-    os.rename(tmp, final)
-    if cfg.keep_last > 0:
-        for old in list_checkpoints(out)[: -cfg.keep_last]:
-            shutil.rmtree(old, ignore_errors=True)
-    return final
+    return save_checkpoint(out / "checkpoints", step, model, opt, generators={"sample": gen},
+                           extra={"config": asdict(cfg)}, keep=cfg.keep_last if cfg.keep_last > 0 else None,
+                           write_model=save_affordance, name=f"step_{step:06d}")
 
 
 def finetune(
@@ -305,7 +270,8 @@ def finetune(
     desc: str = "finetune",
 ) -> LavaManAffordance:
     """Train ``model`` on ``data`` for ``cfg.steps``; checkpoints every ``cfg.save_every`` steps and at the
-    end under ``out_dir/checkpoints/step_XXXXXX`` (``save_affordance`` + ``trainer.pt``), metrics as JSON
+    end under ``out_dir/checkpoints/step_XXXXXX`` (:func:`lavaman_rl.core.checkpoint.save_checkpoint` with
+    ``save_affordance``'s directory and ``train_state.pt``), metrics as JSON
     lines in ``out_dir/metrics.jsonl``. With ``resume``, continues from the newest checkpoint (model,
     optimiser, step and RNG state) and returns immediately when it is already at ``cfg.steps``."""
     out = Path(out_dir)
@@ -328,19 +294,12 @@ def finetune(
     params = [p for g in opt.param_groups for p in g["params"]]
     lr_factor = warmup_cosine(cfg.warmup, cfg.steps, 0.1)
     step = 0
-    ckpts = list_checkpoints(out) if resume else []
+    ckpts = list_checkpoints(out / "checkpoints") if resume else []
     metrics_path = out / "metrics.jsonl"
     if ckpts:
         last = ckpts[-1]
-        loaded = load_affordance(last)
-        model.load_state_dict(loaded.state_dict())
-        state = torch.load(last / "trainer.pt", weights_only=False)
-        opt.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"])
-        gen.set_state(state["gen_rng"])
-        random.setstate(state["py_rng"])
-        np.random.set_state(state["np_rng"])
-        step = int(state["step"])
+        model.load_state_dict(load_affordance(last).state_dict())
+        step = int(load_train_state(last, opt, generators={"sample": gen})["step"])
         truncate_metrics(metrics_path, step)
     elif metrics_path.exists():
         metrics_path.unlink()
