@@ -30,7 +30,8 @@ from lavaman_rl.evaluate.tables import bootstrap_interval, task_names
 from lavaman_rl.evaluate.tabletop import run_episode, split_episode_scores
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl import keys
-from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss, read_metrics
+from lavaman_rl.core.metrics_log import read_metrics
+from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss
 
 
 def training_scenes(policy: AffordancePolicy, task: str, seeds: list[int], mode: str) -> tuple[float, float]:

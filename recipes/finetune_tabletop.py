@@ -24,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.evaluate.tables import markdown_tables
+from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.affordance import FinetuneConfig
 
@@ -47,6 +48,7 @@ def run(cfg: DictConfig) -> dict:
         model_overrides=OmegaConf.to_container(cfg.model.overrides) if cfg.model.overrides else None,
         n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test), select_on_val=bool(cfg.eval.select_on_val),
         mode=cfg.mode, rrd_path=out / "eval.rrd" if cfg.eval.rerun else None,
+        logger=make_logger(cfg.get("logger"), out, cfg.method),
     )
     table = markdown_tables({cfg.method: res})
     (out / "table.md").write_text(table)

@@ -37,7 +37,8 @@ from lavaman_rl.data.pairs import PairWriter
 from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
-from lavaman_rl.train.affordance import FinetuneConfig, read_metrics
+from lavaman_rl.core.metrics_log import read_metrics
+from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.pretrain import PretrainConfig, pretrain
 
 NO_LANGUAGE = "."  # constant instruction of the no-language ablation (the pair format needs a non-empty one)

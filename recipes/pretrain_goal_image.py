@@ -23,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.executors import Executor
 from lavaman_rl.data.pairs import PairDataset
+from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.train.pretrain import PretrainConfig, init_distributed, pretrain
 from lavaman_rl.train.sim_pairs import generate_sim_pairs
 
@@ -90,7 +91,8 @@ def main(cfg: DictConfig) -> dict:
     pcfg = pretrain_config(cfg)
     if d.main:
         (out / "recipe.yaml").write_text(OmegaConf.to_yaml(cfg))
-    summary = pretrain(pcfg, pairs, out, heldout_root=heldout, extra_heldout=extra_heldout)
+    logger = make_logger(cfg.get("logger"), out, "pretrain") if d.main else None
+    summary = pretrain(pcfg, pairs, out, heldout_root=heldout, extra_heldout=extra_heldout, logger=logger)
     if d.main:
         pt = summary.get("pretext")
         print(f"run dir: {out}")

@@ -20,7 +20,8 @@ def demos(tmp_path_factory, one_thread):
 
 
 def _finetune(demos, out, steps=4):
-    from lavaman_rl.train.affordance import FinetuneConfig, build_model, finetune, read_metrics
+    from lavaman_rl.core.metrics_log import read_metrics
+    from lavaman_rl.train.affordance import FinetuneConfig, build_model, finetune
 
     torch.manual_seed(0)
     model = build_model(None, "tiny", image_size=(160, 80))

@@ -52,7 +52,8 @@ def test_augmentation_moves_the_goal_with_the_observation(demos):
 
 
 def test_goal_loss_trains_the_goal_prediction(demos, tmp_path):
-    from lavaman_rl.train.affordance import FinetuneConfig, finetune, read_metrics
+    from lavaman_rl.core.metrics_log import read_metrics
+    from lavaman_rl.train.affordance import FinetuneConfig, finetune
 
     fixed = demos.batch(list(range(len(demos))), goal=True)
     cfg = dict(steps=15, batch_size=2, lr=1e-3, backbone_lr=1e-3, warmup=1, augment=False, bf16=False,

@@ -206,13 +206,3 @@ def load_checkpoint(path: str | os.PathLike, model: torch.nn.Module, optimizer=N
     """Restore a checkpoint written by :func:`save_checkpoint`; returns its state dict (step, extra)."""
     load_weights(path, model)
     return load_train_state(path, optimizer, scheduler, generators, restore_rng)
-
-
-def truncate_metrics(path: str | os.PathLike, max_step: int) -> None:
-    """Drops ``metrics.jsonl`` lines after ``max_step`` (an interrupted run logged past its last
-    checkpoint), so a resumed run's log matches an uninterrupted one."""
-    path = Path(path)
-    if not path.is_file():
-        return
-    keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln).get("step", 0) <= max_step]
-    atomic_write_text(path, "".join(ln + "\n" for ln in keep))

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from lavaman_rl.atomic import atomic_write, atomic_write_text, read_json
+from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 
@@ -97,8 +98,6 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
     t = res[task]
     val = read_json(out / "val.json", "val results") if (out / "val.json").is_file() else {}
     ckpt = res.get("checkpoint")
-    from lavaman_rl.train.affordance import read_metrics
-
     metrics = read_metrics(out)
     ts_path = out / "train_scenes.json"
     ts = read_json(ts_path, "training-scene results") if ts_path.is_file() else {}

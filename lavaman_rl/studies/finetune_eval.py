@@ -40,6 +40,7 @@ def finetune_and_evaluate(
     rrd_path: str | os.PathLike | None = None,
     max_episodes: int | None = None,
     progress: bool = True,
+    logger=None,
 ) -> dict:
     """One method end to end: fine-tune (resuming) in ``out_dir``, choose the checkpoint on ``n_val`` val
     seeds per task (or take the last), evaluate it on ``n_test`` test seeds per task. Trains on the first
@@ -48,13 +49,14 @@ def finetune_and_evaluate(
     Writes ``out_dir/val.json`` ({checkpoint: results}), ``out_dir/results.json`` (test results, plus
     ``"checkpoint"``), ``out_dir/episodes.jsonl`` and, with ``rrd_path``, a Rerun recording of the test
     episodes; an existing ``results.json`` for the same tasks, episode count and checkpoint is reused
-    (its recording too). Returns the test results."""
+    (its recording too). ``logger``: a ``torchrl.record.loggers.Logger`` for the fine-tuning scalars.
+    Returns the test results."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model = build_model(init, preset, text_encoder, tuple(image_size), freeze_backbone=train_cfg.freeze_backbone,
                         model_overrides=model_overrides, place_head=train_cfg.place_head)
     data = AffordanceDemos(stores, max_episodes=max_episodes)
-    finetune(model, data, train_cfg, out, progress=progress, desc=f"finetune {method}")
+    finetune(model, data, train_cfg, out, progress=progress, desc=f"finetune {method}", logger=logger)
     ckpts = list_checkpoints(out / "checkpoints")
     if select_on_val and len(ckpts) > 1 and n_val > 0:
         val_path = out / "val.json"

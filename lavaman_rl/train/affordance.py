@@ -33,7 +33,8 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint, truncate_metrics
+from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint
+from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.images import resize_uint8
@@ -268,11 +269,13 @@ def finetune(
     resume: bool = True,
     progress: bool = True,
     desc: str = "finetune",
+    logger=None,
 ) -> LavaManAffordance:
     """Train ``model`` on ``data`` for ``cfg.steps``; checkpoints every ``cfg.save_every`` steps and at the
     end under ``out_dir/checkpoints/step_XXXXXX`` (:func:`lavaman_rl.core.checkpoint.save_checkpoint` with
     ``save_affordance``'s directory and ``train_state.pt``), metrics as JSON
-    lines in ``out_dir/metrics.jsonl``. With ``resume``, continues from the newest checkpoint (model,
+    lines in ``out_dir/metrics.jsonl`` (:class:`~lavaman_rl.core.metrics_log.MetricsLog`, mirrored to ``logger``,
+    a ``torchrl.record.loggers.Logger``, when given). With ``resume``, continues from the newest checkpoint (model,
     optimiser, step and RNG state) and returns immediately when it is already at ``cfg.steps``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -295,14 +298,10 @@ def finetune(
     lr_factor = warmup_cosine(cfg.warmup, cfg.steps, 0.1)
     step = 0
     ckpts = list_checkpoints(out / "checkpoints") if resume else []
-    metrics_path = out / "metrics.jsonl"
     if ckpts:
         last = ckpts[-1]
         model.load_state_dict(load_affordance(last).state_dict())
         step = int(load_train_state(last, opt, generators={"sample": gen})["step"])
-        truncate_metrics(metrics_path, step)
-    elif metrics_path.exists():
-        metrics_path.unlink()
     (out / "finetune_config.json").write_text(json.dumps(asdict(cfg), indent=2))
     if step >= cfg.steps:
         return model
@@ -310,7 +309,7 @@ def finetune(
     with_goal = cfg.goal_loss > 0
     bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, dynamic_ncols=True)
     t0 = time.time()
-    with open(metrics_path, "a") as mf:
+    with MetricsLog(out / "metrics.jsonl", resume_step=step if ckpts else None, logger=logger) as mf:
         while step < cfg.steps:
             for g in opt.param_groups:
                 g["lr"] = g["base_lr"] * lr_factor(step)
@@ -342,19 +341,9 @@ def finetune(
                 }
                 if with_goal:
                     rec["goal_loss"] = float(l_goal.detach())
-                mf.write(json.dumps(rec) + "\n")
-                mf.flush()
+                mf.log(rec)
                 bar.set_postfix(loss=f"{rec['loss']:.3f}")
             if step % cfg.save_every == 0 or step == cfg.steps:
                 _save(model, opt, step, out, cfg, gen)
     bar.close()
     return model
-
-
-def read_metrics(out_dir: str | os.PathLike) -> list[dict]:
-    """The JSON lines of ``out_dir/metrics.jsonl`` (empty when absent)."""
-    p = Path(out_dir) / "metrics.jsonl"
-    return [json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()] if p.is_file() else []
-
-
-__all__ += ["read_metrics"]

@@ -8,10 +8,8 @@ and appends a JSON line to ``metrics_path``.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import torch
@@ -20,6 +18,7 @@ from tensordict.nn import TensorDictModule
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.core.metrics_log import MetricsLog
 
 __all__ = ["BCConfig", "train_bc"]
 
@@ -35,13 +34,6 @@ class BCConfig:
     threads: int = 1  # torch threads for the optimisation steps (a tiny MLP: more threads only add overhead)
 
 
-def _append_jsonl(path: Path, row: dict) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-
-
 def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
              evaluate: Callable[[TensorDictModule, int], dict] | None = None,
              metrics_path: str | os.PathLike | None = None, desc: str = "bc") -> list[dict]:
@@ -54,7 +46,7 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
         raise KeyError(f"data: missing keys {missing} (has {list(data.keys(include_nested=True, leaves_only=True))})")
     if cfg.steps < 0 or cfg.batch_size < 1 or cfg.eval_every < 1:
         raise ValueError(f"cfg: expected steps >= 0, batch_size >= 1, eval_every >= 1, got {cfg}")
-    metrics = Path(metrics_path) if metrics_path is not None else None
+    metrics = MetricsLog(metrics_path, append=True) if metrics_path is not None else None  # one file, rows per run
     gen = torch.Generator().manual_seed(cfg.seed)
     target = data.get(keys.ACTION).float()
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
@@ -86,7 +78,9 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
                 policy.train()
             rows.append(row)
             if metrics is not None:
-                _append_jsonl(metrics, {"run": desc, **row})
+                metrics.log({"run": desc, **row})
     torch.set_num_threads(outer_threads)
     policy.eval()
+    if metrics is not None:
+        metrics.close()
     return rows

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write
+from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.data.grounding import backbone_features, collate
 from lavaman_rl.modules import encoder_fusion
 from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head
@@ -59,7 +60,7 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "metrics.jsonl").write_text("")
+        log = MetricsLog(out / "metrics.jsonl")
     gen = torch.Generator().manual_seed(cfg.seed)
     bar = tqdm(range(cfg.steps), desc="grounding head", leave=False)
     for step in bar:
@@ -77,9 +78,9 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
         sched.step()
         bar.set_postfix(loss=f"{loss.item():.3f}")
         if out is not None and (step % cfg.log_every == 0 or step == cfg.steps - 1):
-            with open(out / "metrics.jsonl", "a") as f:
-                f.write(json.dumps({"step": step, "loss": loss.item(), "lr": sched.get_last_lr()[0]}) + "\n")
+            log.log({"step": step, "loss": loss.item(), "lr": sched.get_last_lr()[0]})
     if out is not None:
+        log.close()
         state = {k: v.detach().contiguous() for k, v in head.state_dict().items()}
         atomic_write(out / "box_head.safetensors", lambda tmp: save_file(state, tmp))
         (out / "grounding_config.json").write_text(json.dumps(asdict(cfg), indent=2))

@@ -41,6 +41,7 @@ from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.core.metrics_log import MetricsLog, read_metrics
 from lavaman_rl.core.precision import autocast_dtype
 from lavaman_rl.core.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
 from lavaman_rl.core.schedules import warmup_cosine
@@ -48,7 +49,7 @@ from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, in
 from lavaman_rl.modules import changed_patches, make_lavaman, sample_mask, save_lavaman
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 from lavaman_rl.core.checkpoint import (
-    checkpoint_at, checkpoint_step, latest_checkpoint, load_checkpoint, save_checkpoint, truncate_metrics,
+    checkpoint_at, checkpoint_step, latest_checkpoint, load_checkpoint, save_checkpoint,
 )
 
 
@@ -244,8 +245,9 @@ def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, 
 # ---------------------------------------------------------------------------------------------
 def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | os.PathLike,
              heldout_root: str | os.PathLike | None = None,
-             extra_heldout: dict[str, str | os.PathLike] | None = None) -> dict:
+             extra_heldout: dict[str, str | os.PathLike] | None = None, logger=None) -> dict:
     """Train (or resume) in ``out_dir``; returns a summary dict (also written to ``summary.json``).
+    ``logger``: a ``torchrl.record.loggers.Logger`` that receives the scalars of ``metrics.jsonl`` too.
 
     Held-out pairs: ``heldout_root`` when given (e.g. other scenes), else a ``cfg.val_fraction``
     random split of ``pairs_root``. ``extra_heldout`` ({name: pair root}, e.g. OOPP held-out
@@ -315,7 +317,6 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                         "world_size": d.world, "lr": lr, "train_pairs": len(train_ds), "heldout_pairs": len(val_ds),
                         "sources": full.summary()}
             run_meta_path.write_text(json.dumps(run_meta, indent=1, default=str))
-        truncate_metrics(out / "metrics.jsonl", step)
 
     loss_mod = PretextLoss(model)
     if d.world > 1:
@@ -336,7 +337,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
         rr_log.send(pairs_blueprint(viz_batch.batch_size[0], training=True), pairs_series(training=True))
 
     stop = min(cfg.total_steps, cfg.stop_after if cfg.stop_after is not None else cfg.total_steps)
-    metrics_f = open(out / "metrics.jsonl", "a") if d.main else None
+    metrics_f = MetricsLog(out / "metrics.jsonl", resume_step=step, logger=logger) if d.main else None
     bar = tqdm(total=stop, initial=step, desc="pretrain", disable=not d.main, dynamic_ncols=True)
     last_loss = float("nan")
     params = model.trainable_parameters()
@@ -365,8 +366,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                     rec = {"step": step, "epoch": epoch, "loss": last_loss, "lr": sched.get_last_lr()[0],
                            "grad_norm": float(gnorm), "samples_per_s": global_batch / dt if dt > 0 else None,
                            "step_s": dt, "time": time.time()}
-                    metrics_f.write(json.dumps(rec) + "\n")
-                    metrics_f.flush()
+                    metrics_f.log(rec)
                     rr_log.step(step)
                     rr_log.scalar("loss/train", last_loss)
                     rr_log.scalar("lr", rec["lr"])
@@ -374,8 +374,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                 if d.main and len(val_ds):
                     vl = heldout_loss(model, val_eval, cfg.batch_size, cfg.eval_batches, cfg.seed, d.device, amp_dtype,
                                       cfg.language)
-                    metrics_f.write(json.dumps({"step": step, **vl}) + "\n")
-                    metrics_f.flush()
+                    metrics_f.log({"step": step, **vl})
                     rr_log.step(step)
                     rr_log.scalar("loss/heldout", vl["heldout_loss"])
                     rr_log.scalar("heldout/changed_mse/model", vl["heldout_changed_mse"])
@@ -408,7 +407,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                         batch_size=cfg.batch_size, seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
                 rr_log.step(step)
                 log_metrics(rr_log, summary["pretext"])
-        losses = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines() if l.strip()]
+        losses = read_metrics(out / "metrics.jsonl")
         tr = [r["loss"] for r in losses if "loss" in r]
         if tr:
             summary["first_loss"], summary["last_logged_loss"] = tr[0], tr[-1]
@@ -451,7 +450,7 @@ def _plot_losses(metrics: Path, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [json.loads(l) for l in metrics.read_text().splitlines() if l.strip()]
+    rows = read_metrics(metrics)
     tr = [(r["step"], r["loss"]) for r in rows if "loss" in r]
     va = [(r["step"], r["heldout_loss"]) for r in rows if "heldout_loss" in r]
     fig, ax = plt.subplots(figsize=(6, 3.5))

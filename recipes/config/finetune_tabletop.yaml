@@ -40,6 +40,7 @@ eval:
   rerun: true                # ${out}/eval.rrd
 threads: 2
 out: runs/finetune_tabletop
+logger: none                 # also send the fine-tuning scalars to a TorchRL logger under ${out}: csv | tensorboard | wandb | mlflow
 
 hydra:
   run:

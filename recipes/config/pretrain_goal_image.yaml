@@ -10,6 +10,7 @@ defaults:
 
 out: runs/pretrain_goal_image
 generate_only: false  # true: write the simulator pair sets and stop
+logger: none          # also send the scalars to a TorchRL logger under ${out}: csv | tensorboard | wandb | mlflow
 
 data:
   pairs: null        # a pair root (PairWriter format); null = generate from the simulator into ${out}/data
