@@ -9,13 +9,16 @@ value::
 
     plain_text(td.get(keys.INSTRUCTION))      # "put the red block in the bowl"
     plain_texts(batch.get(keys.INSTRUCTION))  # ["put ...", "pack ...", ...], one per batch element
+    instructions_of(batch)                    # the same, checked against the batch size (one string broadcast)
 """
 
 from __future__ import annotations
 
-from tensordict import NonTensorData, NonTensorStack
+from tensordict import NonTensorData, NonTensorStack, TensorDictBase
 
-__all__ = ["plain_text", "plain_texts"]
+from lavaman_rl import keys
+
+__all__ = ["plain_text", "plain_texts", "instructions_of"]
 
 
 def plain_texts(value) -> list[str]:
@@ -40,3 +43,17 @@ def plain_text(value) -> str:
     if len(set(texts)) != 1:
         raise ValueError(f"expected one string, got {len(texts)}: {texts[:4]!r}")
     return texts[0]
+
+
+def instructions_of(td: TensorDictBase) -> list[str]:
+    """``td[INSTRUCTION]`` as a ``list[str]`` of the batch size ``B`` (``td [B]``; one string is
+    broadcast to every element; an unbatched ``td`` gives its strings)."""
+    if keys.INSTRUCTION not in td.keys():
+        raise KeyError(f"input tensordict has no instruction key {keys.INSTRUCTION!r}")
+    texts = plain_texts(td.get(keys.INSTRUCTION))
+    b = td.batch_size[0] if td.batch_dims else len(texts)
+    if len(texts) == 1 and b > 1:
+        texts = texts * b
+    if len(texts) != b:
+        raise ValueError(f"{keys.INSTRUCTION!r} has {len(texts)} strings for batch size {b}")
+    return texts

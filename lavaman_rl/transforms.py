@@ -27,7 +27,7 @@ from torchrl.envs.transforms import Transform
 from lavaman_rl import keys
 from lavaman_rl.images import resize_uint8
 from lavaman_rl.modules import encoder_fusion
-from lavaman_rl.modules.text import instructions_from
+from lavaman_rl.text import instructions_of
 
 __all__ = ["LavaManTransform", "POOLS", "pool_tokens"]
 
@@ -118,7 +118,7 @@ class LavaManTransform(Transform):
         batch = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
         flat_td = next_tensordict.reshape(-1) if next_tensordict.batch_dims else next_tensordict.unsqueeze(0)
-        instructions = instructions_from(flat_td)
+        instructions = instructions_of(flat_td)
         emb = self.embed(flat, instructions).to(images.device)
         next_tensordict.set(out_key, emb.reshape(*batch, self.embedding_dim))
         if self.del_image:

@@ -23,7 +23,6 @@ from .text import (
     MiniLMTextEncoder,
     TextEncoder,
     TextEncoderNotFoundError,
-    instructions_from,
     make_text_encoder,
 )
 from .vit import Block, PatchEmbed, SiameseViT, ViTEncoder, sincos_pos_embed
@@ -32,7 +31,7 @@ __all__ = [
     "Block", "BiFusionBlock", "CLIPTextEncoder", "DecoderBlock", "Fusion", "GoalDecoder", "GoalImageHead",
     "GoalMasker", "LavaMan", "LavaManConfig", "MiniLMTextEncoder", "PRESETS", "PatchEmbed", "SiameseViT",
     "TextEncoder", "TextEncoderNotFoundError", "ViTEncoder", "build_lavaman", "denormalize", "encoder_fusion",
-    "hidden_count", "instructions_from", "load_config", "load_lavaman", "make_config", "make_lavaman",
+    "hidden_count", "load_config", "load_lavaman", "make_config", "make_lavaman",
     "CHANGE_THRESHOLD", "changed_patches", "make_text_encoder", "normalize", "patchify", "sample_mask", "save_lavaman", "sincos_pos_embed", "unpatchify",
     "BiAttentionBlock", "BiAttentionFusion", "ReferenceReport", "StartStreamBlock", "StartStreamDecoder",
     "load_reference_checkpoint", "reference_manifest",

@@ -24,36 +24,17 @@ from collections import OrderedDict
 from pathlib import Path
 
 import torch
-from tensordict import NonTensorData, NonTensorStack, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from lavaman_rl import keys
+from lavaman_rl.text import instructions_of
 
 DEFAULT_CLIP = "openai/clip-vit-base-patch32"
 
 
 class TextEncoderNotFoundError(FileNotFoundError):
     """The weights or tokenizer of a text encoder are not available locally."""
-
-
-def instructions_from(td: TensorDictBase) -> list[str]:
-    """``td[INSTRUCTION]`` (str, list of str, NonTensorData/NonTensorStack) → list of str of length B."""
-    if keys.INSTRUCTION not in td.keys():
-        raise KeyError(f"input tensordict has no instruction key {keys.INSTRUCTION!r}")
-    val = td.get(keys.INSTRUCTION)
-    if isinstance(val, (NonTensorData, NonTensorStack)):
-        val = val.tolist()
-    if isinstance(val, str):
-        val = [val]
-    val = list(val)
-    if not all(isinstance(t, str) for t in val):
-        raise TypeError(f"{keys.INSTRUCTION!r} must hold strings, got {[type(t).__name__ for t in val]}")
-    b = td.batch_size[0] if td.batch_dims else len(val)
-    if len(val) == 1 and b > 1:
-        val = val * b
-    if len(val) != b:
-        raise ValueError(f"{keys.INSTRUCTION!r} has {len(val)} strings for batch size {b}")
-    return val
 
 
 class TextEncoder(TensorDictModuleBase):
@@ -152,7 +133,7 @@ class TextEncoder(TensorDictModuleBase):
         return tokens, mask
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        tokens, mask = self.encode(instructions_from(td))
+        tokens, mask = self.encode(instructions_of(td))
         if keys.OBS_IMAGE in td.keys(include_nested=True):
             dev = td.get(keys.OBS_IMAGE).device
             tokens, mask = tokens.to(dev), mask.to(dev)

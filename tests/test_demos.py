@@ -60,3 +60,19 @@ def test_concurrent_writers(tmp_path):
     store = DemoStore(tmp_path)
     assert len(store) == 6 and store.seeds() == set(range(6))
     assert sorted(os.listdir(tmp_path)) == [f"ep_{i:06d}" for i in range(6)]
+
+
+def test_episode_instructions_one_per_step_from_steps_or_metadata():
+    from tensordict import NonTensorStack, TensorDict
+
+    from lavaman_rl import keys
+    from lavaman_rl.data.demos import episode_instructions
+
+    steps = TensorDict({"reward": torch.zeros(3, 1)}, batch_size=[3])
+    own = steps.clone()
+    own.set(keys.INSTRUCTION, NonTensorStack("a", "b", "c"))
+    assert episode_instructions(own, {"instructions": ["x"]}) == ["a", "b", "c"]  # the steps' own win
+    assert episode_instructions(steps, {"instructions": ["x", "y"]}) == ["x", "y", "y"]
+    assert episode_instructions(steps, {"instruction": "z"}) == ["z", "z", "z"]
+    with pytest.raises(KeyError, match="seed 7"):
+        episode_instructions(steps, {"seed": 7})

@@ -13,10 +13,10 @@ from lavaman_rl.data.pairs import (
     PairDataset,
     PairWriter,
     collate_pairs,
-    instructions_of,
     remove_partial_shards,
     resize_uint8,
 )
+from lavaman_rl.text import instructions_of
 
 
 def _img(h, w, seed):

@@ -10,7 +10,8 @@ import torch
 from tensordict import TensorDict
 
 from lavaman_rl import keys
-from lavaman_rl.data.pairs import PairDataset, PairWriter, instructions_of
+from lavaman_rl.data.pairs import PairDataset, PairWriter
+from lavaman_rl.text import instructions_of
 from lavaman_rl.core import pretext_metrics as pretext
 from lavaman_rl.modules import GoalImageHead, changed_patches, normalize, patchify
 from lavaman_rl.modules.masking import GoalMasker

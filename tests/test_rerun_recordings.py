@@ -18,7 +18,8 @@ rr = pytest.importorskip("rerun")
 import rerun.blueprint as rrb  # noqa: E402
 
 from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.data.pairs import PairDataset, PairWriter, collate_pairs, instructions_of  # noqa: E402
+from lavaman_rl.data.pairs import PairDataset, PairWriter, collate_pairs  # noqa: E402
+from lavaman_rl.text import instructions_of  # noqa: E402
 from lavaman_rl.modules import GoalImageHead, normalize, patchify  # noqa: E402
 from lavaman_rl.modules.masking import GoalMasker  # noqa: E402
 from lavaman_rl.text import plain_text, plain_texts  # noqa: E402

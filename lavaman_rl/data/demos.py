@@ -23,9 +23,11 @@ from typing import Iterator
 
 from tensordict import TensorDict, TensorDictBase
 
+from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
+from lavaman_rl.text import plain_texts
 
-__all__ = ["DemoStore"]
+__all__ = ["DemoStore", "episode_instructions"]
 
 _PREFIX = "ep_"
 
@@ -137,3 +139,21 @@ class DemoStore:
 
     def __repr__(self) -> str:
         return f"DemoStore(root={str(self.root)!r}, episodes={len(self)})"
+
+
+def episode_instructions(td: TensorDictBase, meta: dict) -> list[str]:
+    """One instruction per step of an episode ``td [T]``: the steps' own ``INSTRUCTION`` (the TorchRL
+    rollout layout every collector writes), else, for episodes stored without it, the metadata's
+    ``instructions`` list (one per step, its last one repeated past its end) or single ``instruction``."""
+    n = td.batch_size[0]
+    if keys.INSTRUCTION in td.keys():
+        texts = plain_texts(td.get(keys.INSTRUCTION))
+        return texts * n if len(texts) == 1 else texts
+    ins = meta.get("instructions", meta.get("instruction"))
+    if isinstance(ins, str):
+        return [ins] * n
+    if isinstance(ins, (list, tuple)) and ins:
+        texts = plain_texts(list(ins))
+        return [texts[min(t, len(texts) - 1)] for t in range(n)]
+    raise KeyError(f"episode (seed {meta.get('seed')}): no instruction in its steps ({keys.INSTRUCTION!r}) "
+                   "or its metadata ('instructions')")

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from lavaman_rl import keys
+from lavaman_rl.data.demos import episode_instructions
 from lavaman_rl.data.pairs import PairWriter
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
@@ -374,21 +375,6 @@ def import_episode_folder(root, writer: PairWriter, source: str = "folder", on_e
 # ---------------------------------------------------------------------------------------------
 # simulator demonstrations
 # ---------------------------------------------------------------------------------------------
-def _instructions(td, meta: dict):
-    """An episode's instructions: the steps' own (one per step) when stored, else the meta's
-    ``instructions`` list or single ``instruction``."""
-    if keys.INSTRUCTION in td.keys():
-        v = td.get(keys.INSTRUCTION)
-        return v.tolist() if hasattr(v, "tolist") else v
-    return meta.get("instructions", meta.get("instruction"))
-
-
-def _step_instruction(instrs, t: int) -> str:
-    if isinstance(instrs, (list, tuple)):
-        return _text(instrs[t]) if t < len(instrs) else ""
-    return _text(instrs)
-
-
 def pairs_from_demos(store, writer: PairWriter, source: str = "tabletop", image_key=keys.OBS_IMAGE,
                      on_error: str = "raise", min_reward: float = 0.0) -> ImportReport:
     """Pairs from a ``DemoStore``: each step whose reward exceeds ``min_reward`` (a completed
@@ -418,7 +404,11 @@ def pairs_from_demos(store, writer: PairWriter, source: str = "tabletop", image_
         nxt = td.get(next_key) if has_next else None
         picks = td.get(keys.ACTION_PICK) if keys.ACTION_PICK in k else None
         places = td.get(keys.ACTION_PLACE) if keys.ACTION_PLACE in k else None
-        instrs = _instructions(td, meta)
+        try:
+            instrs = episode_instructions(td, meta)
+        except KeyError as err:
+            _bad(report, on_error, rec, str(err))
+            continue
         for t in range(td.batch_size[0]):
             if float(reward[t]) <= min_reward:
                 continue
@@ -430,6 +420,6 @@ def pairs_from_demos(store, writer: PairWriter, source: str = "tabletop", image_
                 _bad(report, on_error, f"{rec} step {t}", "last step has no following observation")
                 continue
             _add(writer, report, on_error, f"{rec} step {t}", np.asarray(imgs[t]), np.asarray(goal),
-                 _step_instruction(instrs, t), None if picks is None else picks[t],
+                 instrs[t], None if picks is None else picks[t],
                  None if places is None else places[t])
     return report

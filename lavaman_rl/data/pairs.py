@@ -43,7 +43,7 @@ from torch.utils.data import Dataset, Sampler
 from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
 from lavaman_rl.images import resize_uint8
-from lavaman_rl.text import plain_texts
+from lavaman_rl.text import instructions_of, plain_texts
 
 SOURCE = "source"
 HAS_PICK = "has_pick"
@@ -400,11 +400,6 @@ def collate_pairs(items: list[TensorDict] | TensorDict) -> TensorDict:
     batch.set(keys.INSTRUCTION, NonTensorStack(*[it.get_non_tensor(keys.INSTRUCTION) for it in items], batch_size=[len(items)]))
     batch.set(SOURCE, NonTensorStack(*[it.get_non_tensor(SOURCE) for it in items], batch_size=[len(items)]))
     return batch
-
-
-def instructions_of(batch: TensorDict) -> list[str]:
-    """Instruction strings of a batch ``[B]`` as a plain ``list[str]`` of length B."""
-    return plain_texts(batch.get(keys.INSTRUCTION))
 
 
 class MixtureSampler(Sampler[int]):

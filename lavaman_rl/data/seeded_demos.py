@@ -129,7 +129,7 @@ def subgoal_pairs(td, instr: list[str]) -> list[tuple[int, int, str]]:
 
 def oopp_episode(env, seed: int, max_steps: int = 50):
     """Oracle episode in the ``generate_oopp`` layout (the rollout as is; sub-goals in the metadata)."""
-    from lavaman_rl.data.pairs import instructions_of
+    from lavaman_rl.text import instructions_of
 
     td, total = _oracle_rollout(env, seed, max_steps)
     meta = {"seed": int(seed), "task": env.task_name, "split": env.split, "total_reward": total}

@@ -36,7 +36,7 @@ from lavaman_rl import keys
 from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint
 from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.core.schedules import warmup_cosine
-from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.data.demos import DemoStore, episode_instructions
 from lavaman_rl.images import resize_uint8
 from lavaman_rl.modules.heads.affordance_policy import pose_labels
 from lavaman_rl.modules import load_lavaman, make_lavaman
@@ -133,21 +133,7 @@ class AffordanceDemos:
 
     def _instruction(self, e: int, t: int) -> str:
         if e not in self._texts:
-            td, meta = self.episodes[e]
-            n = td.batch_size[0]
-            if keys.INSTRUCTION in td.keys():
-                v = td.get(keys.INSTRUCTION)
-                seq = v.tolist() if hasattr(v, "tolist") else v
-                seq = [str(x) for x in seq] if isinstance(seq, (list, tuple)) else [str(seq)] * n
-            else:
-                ins = meta.get("instruction", meta.get("instructions"))
-                if isinstance(ins, str):
-                    seq = [ins] * n
-                elif isinstance(ins, list) and ins:
-                    seq = [str(ins[min(i, len(ins) - 1)]) for i in range(n)]
-                else:
-                    raise KeyError(f"episode {e}: no instruction in its steps or metadata")
-            self._texts[e] = seq
+            self._texts[e] = episode_instructions(*self.episodes[e])
         return self._texts[e][t]
 
     def batch(self, idx: list[int], goal: bool = False) -> TensorDict:

@@ -45,7 +45,8 @@ from lavaman_rl.core.metrics_log import MetricsLog, read_metrics
 from lavaman_rl.core.precision import autocast_dtype
 from lavaman_rl.core.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
 from lavaman_rl.core.schedules import warmup_cosine
-from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, instructions_of, make_batch, resized_copy
+from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, make_batch, resized_copy
+from lavaman_rl.text import instructions_of
 from lavaman_rl.modules import changed_patches, make_lavaman, sample_mask, save_lavaman
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 from lavaman_rl.core.checkpoint import (

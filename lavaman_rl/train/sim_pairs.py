@@ -22,7 +22,8 @@ from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, run_tasks, seed_chunks
 from lavaman_rl.data.importers import pairs_from_demos
-from lavaman_rl.data.pairs import PairWriter, instructions_of, shard_origins
+from lavaman_rl.data.pairs import PairWriter, shard_origins
+from lavaman_rl.text import instructions_of
 from lavaman_rl.data.seeded_demos import close_cached_env, store_seeds, tabletop_env
 
 
