@@ -174,9 +174,10 @@ def test_transport_rotation_matches_the_demonstrated_turns_in_the_simulator(tmp_
     store = collect_oracle_demos("packing-boxes-pairs", "train", 1, tmp_path / "demos", progress=False)
     td, _ = store[0]
     pick_pix, place_pix, rot = pose_labels(td.get(keys.ACTION_PICK).float(), td.get(keys.ACTION_PLACE).float())
-    now, nxt = td.get(keys.OBS_HEIGHT).float(), td.get(("next", *keys.OBS_HEIGHT)).float()
+    now = td.get(keys.OBS_HEIGHT).float()
+    nxt = now[1:]  # the observation after step t is the next step's (the stored rollout keeps no next height)
     wins = turned = 0
-    for t in range(td.batch_size[0]):
+    for t in range(td.batch_size[0] - 1):
         k = int(rot[t])
         if k in (0, 18):  # no turn or a half turn: both directions agree
             continue

@@ -27,10 +27,11 @@ from typing import Callable, Sequence
 import torch
 
 from lavaman_rl import keys
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD
 from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.text import instructions_of
 
-__all__ = ["store_seeds", "cached_env", "close_cached_env", "tabletop_env", "tabletop_episode", "oopp_episode",
+__all__ = ["store_seeds", "cached_env", "close_cached_env", "tabletop_env", "oracle_rollout", "tabletop_episode", "oopp_episode",
            "subgoal_pairs", "maniskill_env", "maniskill_episode", "tabletop_demo_task", "oopp_demo_task",
            "maniskill_demo_task"]
 
@@ -88,21 +89,26 @@ def tabletop_env(task: str, split: str, mode: str = "seen", library: str | None 
     return TabletopEnv(task=task, split=split, mode=mode)
 
 
-def _oracle_rollout(env, seed: int, max_steps: int):
-    """``(td [T], total reward)``, or ``(None, 0.0)`` when the scene cannot be built."""
+def oracle_rollout(env, seed: int):
+    """The one oracle loop of the tabletop collectors: ``env.rollout`` of ``OraclePolicy`` on scene
+    ``seed`` until the episode ends (solved, or the step limit of that scene's task, ``env.max_steps``
+    read after the reset: it depends on the scene, e.g. one step per block).
+    ``(td [T], total reward)``, or ``(None, 0.0)`` when the scene cannot be built."""
     from lavaman_rl.envs.tabletop import OraclePolicy, SceneBuildError
 
     env.set_seed(int(seed))
     try:
-        td = env.rollout(max_steps=max_steps, policy=OraclePolicy(env), break_when_any_done=True)
+        first = env.reset()
+        td = env.rollout(max_steps=env.max_steps, policy=OraclePolicy(env), break_when_any_done=True,
+                         auto_reset=False, tensordict=first)
     except SceneBuildError:
         return None, 0.0
     return td, float(env.total_reward)
 
 
-def tabletop_episode(env, seed: int, max_steps: int = 1000):
+def tabletop_episode(env, seed: int):
     """Oracle episode of scene ``seed`` in the ``generate_demos`` layout: ``(td [T], meta, saved)``."""
-    td, total = _oracle_rollout(env, seed, max_steps)
+    td, total = oracle_rollout(env, seed)
     meta = {"seed": int(seed), "task": env.task_name, "split": env.split, "mode": env.mode, "total_reward": total}
     if td is None:
         return None, {**meta, "unbuildable": True}, False
@@ -110,7 +116,7 @@ def tabletop_episode(env, seed: int, max_steps: int = 1000):
     t = td.batch_size[0]
     td.set(keys.REWARD, td.get(("next", keys.REWARD)).clone())
     td.set("seed", torch.full((t,), int(seed), dtype=torch.int64))
-    meta.update(instruction=[str(x) for x in td.get(keys.INSTRUCTION).tolist()], steps=int(t))
+    meta.update(instructions=instructions_of(td), steps=int(t))
     return td, meta, total > SUCCESS_THRESHOLD
 
 
@@ -127,11 +133,9 @@ def subgoal_pairs(td, instr: list[str]) -> list[tuple[int, int, str]]:
     return out
 
 
-def oopp_episode(env, seed: int, max_steps: int = 50):
+def oopp_episode(env, seed: int):
     """Oracle episode in the ``generate_oopp`` layout (the rollout as is; sub-goals in the metadata)."""
-    from lavaman_rl.text import instructions_of
-
-    td, total = _oracle_rollout(env, seed, max_steps)
+    td, total = oracle_rollout(env, seed)
     meta = {"seed": int(seed), "task": env.task_name, "split": env.split, "total_reward": total}
     if td is None:
         return None, {**meta, "unbuildable": True}, False

@@ -14,7 +14,7 @@ import torch
 from tensordict import TensorDict
 
 from lavaman_rl import keys
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD
 from lavaman_rl.workspace import PIXEL_SIZE
 
 from .heightmap import map_agreement

@@ -19,7 +19,7 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD, split_seeds
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.workspace import pixels_to_xyz

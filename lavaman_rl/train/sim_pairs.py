@@ -24,7 +24,7 @@ from lavaman_rl.data.executors import Executor, run_tasks, seed_chunks
 from lavaman_rl.data.importers import pairs_from_demos
 from lavaman_rl.data.pairs import PairWriter, shard_origins
 from lavaman_rl.text import instructions_of
-from lavaman_rl.data.seeded_demos import close_cached_env, store_seeds, tabletop_env
+from lavaman_rl.data.seeded_demos import close_cached_env, oracle_rollout, store_seeds, tabletop_env
 
 
 def source_name(task: str) -> str:
@@ -35,16 +35,12 @@ def source_name(task: str) -> str:
 def sim_episode(env, seed: int):
     """Oracle episode of scene ``seed``, kept whatever its reward (its rewarded steps become pairs):
     ``(td [T] | None, meta, saved)``; not saved only when the scene cannot be built."""
-    from lavaman_rl.envs.tabletop import OraclePolicy, SceneBuildError
-
     meta = {"seed": int(seed), "task": env.task_name, "split": env.split, "mode": env.mode}
-    env.set_seed(int(seed))
-    try:
-        td = env.rollout(env.max_steps, OraclePolicy(env), break_when_any_done=True)
-    except SceneBuildError:
+    td, total = oracle_rollout(env, seed)
+    if td is None:
         return None, {**meta, "unbuildable": True}, False
     td = td.exclude(keys.OBS_HEIGHT, ("next", *keys.OBS_HEIGHT))
-    meta.update(instructions=instructions_of(td), total_reward=float(env.total_reward))
+    meta.update(instructions=instructions_of(td), total_reward=total)
     return td, meta, True
 
 
