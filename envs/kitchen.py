@@ -10,9 +10,18 @@ single-task episodes, a 9-D joint-velocity action and pixels from two fixed came
 - ``("observation", "image")`` uint8 ``[3, 224, 224]``: the first of ``views``, rendered at 256 × 256 and
   centre-cropped to 224 (R3M's ``Resize(256) + CenterCrop(224)``); every further view goes to
   ``("observation", "image_<view>")``;
-- ``"language_instruction"``: the task's instruction; ``"success"`` bool ``[1]``: the simulator's
-  task-completion signal (joint state within 0.3 of the goal). The episode terminates on success and
-  is truncated at the task's horizon.
+- ``"language_instruction"``: the task's instruction;
+- ``"success"`` bool ``[1]``, an observation entry (``observation_spec``, False at reset): the simulator's
+  task-completion signal (joint state within 0.3 of the goal). ``terminated`` is set on success (reward 1
+  at that step), ``truncated`` at the task's horizon, ``done`` = either.
+
+Seeding (the rule of every env in ``lavaman_rl.envs``): after ``env.set_seed(s)`` the next reset builds
+episode ``s`` and each further reset the next one (``s + 1``, ``s + 2``, ...), whatever the env did
+before; ``env.episode_seed`` is the seed of the current episode. Episode ``s`` draws, from
+``numpy.random.default_rng(s)``, the simulator's reset seed (its observation noise) and then the arm's
+start perturbation (``init_noise``). ``set_seed`` returns TorchRL's next seed
+(``torchrl._utils.seed_generator(s)``), the one ``ParallelEnv`` gives its next worker. Before the first
+``set_seed`` the resets build episodes 0, 1, ...
 
 Cameras: the model in gymnasium-robotics has ``left_cap`` and ``right_cap``. R3M rendered the relay-kitchen
 variants ``left_cap2`` / ``right_cap2`` of a mujoco-py model that is not installable here; by default
@@ -204,8 +213,8 @@ class KitchenEnv(EnvBase):
         self._renderer = (
             make_renderer(self.model, self.render_size, fast_render) if views else None
         )
-        self._rng = np.random.default_rng(0)
-        self._seed = 0
+        self._next_seed = 0
+        self.episode_seed: int | None = None
         self._t = 0
         self._make_spec()
 
@@ -225,8 +234,8 @@ class KitchenEnv(EnvBase):
             shape=(),
         )
         for v in self.views:
-            spec[image_key(v, self.views)] = Unbounded(
-                shape=(3, s, s), dtype=torch.uint8, device=self.device
+            spec[image_key(v, self.views)] = Bounded(
+                0, 255, shape=(3, s, s), dtype=torch.uint8, device=self.device
             )
         self.observation_spec = spec
         self.action_spec = Bounded(
@@ -269,14 +278,17 @@ class KitchenEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         import mujoco
 
-        seed = int(self._rng.integers(2**31 - 1))
+        self.episode_seed = self._next_seed
+        self._next_seed += 1
+        rng = np.random.default_rng(self.episode_seed)
+        seed = int(rng.integers(2**31 - 1))
         # gymnasium-robotics resets qvel to a *reference* of data.qvel (the previous episode's
         # velocities); clearing the whole simulator state first makes every episode depend on its
         # seed only
         mujoco.mj_resetData(self.model, self.data)
         self._gym.reset(seed=seed)
         if self.init_noise > 0:
-            self.data.qpos[:7] += self._rng.normal(0.0, self.init_noise, size=7)
+            self.data.qpos[:7] += rng.normal(0.0, self.init_noise, size=7)
             mujoco.mj_forward(self.model, self.data)
         proprio = self._gym.robot_env._get_obs()  # also refreshes the controller's reference
         self._t = 0
@@ -303,8 +315,7 @@ class KitchenEnv(EnvBase):
         return out
 
     def _set_seed(self, seed: int | None) -> None:
-        self._seed = 0 if seed is None else int(seed)
-        self._rng = np.random.default_rng(self._seed)
+        self._next_seed = 0 if seed is None else int(seed)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         if getattr(self, "_renderer", None) is not None:

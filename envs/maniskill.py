@@ -11,8 +11,17 @@ exposes the project's keys:
   ``pd_joint_pos`` (the default, which the motion planner needs) ``A = 8``: the 7 arm-joint position
   targets in radians (absolute, within the joint limits; ManiSkill does not clip them) and the gripper
   in ``[-1, 1]`` (1 open, -1 closed),
-- ``reward``, ``done``/``terminated``/``truncated`` and ``success`` (``[1]`` bools). Episodes are
-  truncated after the task's registered ``max_steps`` (or ``max_steps=``).
+- ``"success"`` bool ``[1]``, an observation entry (``observation_spec``, False at reset): ManiSkill's
+  ``info["success"]``,
+- ``reward`` float32 ``[1]``; ``terminated`` (bool ``[1]``) is ManiSkill's own, and always set on
+  success (none of the listed tasks has a failure condition), ``truncated`` after the task's registered
+  ``max_steps`` (or ``max_steps=``), ``done`` = either.
+
+Seeding (the rule of every env in ``lavaman_rl.envs``): after ``env.set_seed(s)`` the next reset builds
+scene ``s`` (``reset(seed=s)`` of the ManiSkill env) and each further reset the next one (``s + 1``,
+``s + 2``, ...), whatever the env did before; ``env.episode_seed`` is the seed of the current episode.
+``set_seed`` returns TorchRL's next seed (``torchrl._utils.seed_generator(s)``), the one ``ParallelEnv``
+gives its next worker. Before the first ``set_seed`` the resets build scenes 0, 1, ...
 
 Motion-planned demonstrations (:meth:`ManiSkillEnv.plan_demo`): a planner failure (the solution gives
 up, the episode ends unsolved, or mplib raises its ``RuntimeError`` for a path it cannot plan or
@@ -63,7 +72,7 @@ class ManiSkillEnv(EnvBase):
     """One ManiSkill3 tabletop task (CPU physics, one sub-env) as a TorchRL env.
 
     ``ManiSkillEnv("StackCube-v1", pixels=True, image_size=(128, 128))``. Seeds: after
-    ``set_seed(s)`` the next reset builds scene ``s``, the one after ``s + 1``, ...
+    ``set_seed(s)`` the next reset builds scene ``s``, the one after ``s + 1``, ... (``episode_seed``).
     """
 
     batch_locked = True
@@ -85,13 +94,15 @@ class ManiSkillEnv(EnvBase):
                              max_episode_steps=None)
         self.image_size = (int(h), int(w))
         self._next_seed, self._t = 0, 0
+        self.episode_seed: int | None = None
         self.last_plan_status: str | None = None  # outcome of the last plan_demo
         obs, _ = self._gym.reset(seed=0)
         self._make_spec(self._gym.unwrapped.single_action_space, _flat_state(obs).numel())
 
     def _make_spec(self, action_space, state_dim: int) -> None:
         obs = {keys.OBS_STATE: Unbounded(shape=(state_dim,), dtype=torch.float32),
-               keys.INSTRUCTION: NonTensor(shape=(), example_data=self.instruction)}
+               keys.INSTRUCTION: NonTensor(shape=(), example_data=self.instruction),
+               keys.SUCCESS: Categorical(2, shape=(1,), dtype=torch.bool)}
         if self.pixels:
             obs[keys.OBS_IMAGE] = Bounded(0, 255, shape=(3, *self.image_size), dtype=torch.uint8)
         self.observation_spec = Composite(obs)
@@ -99,7 +110,7 @@ class ManiSkillEnv(EnvBase):
                                                            shape=action_space.shape, dtype=torch.float32)})
         self.reward_spec = Composite({keys.REWARD: Unbounded(shape=(1,), dtype=torch.float32)})
         self.done_spec = Composite({k: Categorical(2, shape=(1,), dtype=torch.bool)
-                                    for k in (keys.DONE, keys.TERMINATED, keys.TRUNCATED, keys.SUCCESS)})
+                                    for k in (keys.DONE, keys.TERMINATED, keys.TRUNCATED)})
 
     def _observation(self, obs: dict) -> dict:
         out = {keys.OBS_STATE: _flat_state(obs), keys.INSTRUCTION: self.instruction}
@@ -112,8 +123,9 @@ class ManiSkillEnv(EnvBase):
         self._next_seed = int(seed or 0)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        obs, _ = self._gym.reset(seed=self._next_seed)
+        self.episode_seed = self._next_seed
         self._next_seed += 1
+        obs, _ = self._gym.reset(seed=self.episode_seed)
         self._t = 0
         false = torch.zeros(1, dtype=torch.bool)
         return TensorDict({**self._observation(obs), keys.DONE: false, keys.TERMINATED: false.clone(),

@@ -15,21 +15,30 @@ pretrained at (``model.config.image_size``) when an env renders another size.
 Pooling: ``"mean"`` averages the fused image tokens over the N patches (the image tokens after
 bi-directional fusion carry the language conditioning); ``"mean_max"`` concatenates the mean and
 the max over patches (``E = 2 × width``).
+
+``ResizeImage(h, w)`` resizes env images ``[*B, C, H, W]`` to ``[*B, C, h, w]`` (bilinear, antialiased)
+and updates the observation spec, in place of TorchRL's ``Resize``, which needs torchvision: uint8
+images through :func:`lavaman_rl.images.resize_uint8`, floating ones (e.g. after ``ToTensorImage``)
+through ``torch.nn.functional.interpolate``.
 """
 
 from __future__ import annotations
 
+import operator
+
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
-from torchrl.envs.transforms import Transform
+from torchrl.data.tensor_specs import ContinuousBox
+from torchrl.envs.transforms import ObservationTransform, Transform
 
 from lavaman_rl import keys
 from lavaman_rl.images import resize_uint8
 from lavaman_rl.modules import encoder_fusion
 from lavaman_rl.modules.text import instructions_from
 
-__all__ = ["LavaManTransform", "POOLS", "pool_tokens"]
+__all__ = ["LavaManTransform", "POOLS", "ResizeImage", "pool_tokens"]
 
 POOLS = ("mean", "mean_max")
 
@@ -143,3 +152,87 @@ class LavaManTransform(Transform):
         if self.del_image:
             del observation_spec[in_key]
         return observation_spec
+
+
+def _pixels(name: str, value) -> int:
+    """A positive int size argument, or a ValueError naming ``name``."""
+    try:
+        n = None if isinstance(value, bool) else operator.index(value)
+    except TypeError:
+        n = None
+    if n is None or n < 1:
+        raise ValueError(f"{name}: expected a positive int (pixels), got {value!r}")
+    return int(n)
+
+
+class ResizeImage(ObservationTransform):
+    """Resizes images ``[*B, C, H, W]`` to ``[*B, C, h, w]``: bilinear, antialiased, no torchvision.
+
+    uint8 images go through :func:`lavaman_rl.images.resize_uint8` (rounded, stay uint8); floating
+    images through ``F.interpolate(mode="bilinear", antialias=True)`` in float32, returned in their own
+    dtype. The observation spec of every ``out_key`` gets the new shape; a bounded spec keeps per-channel
+    bounds (the min of ``low`` and the max of ``high`` over the image: a bilinear resize averages
+    pixels with non-negative weights, so it never leaves them).
+
+    Args:
+        h, w: the output height and width in pixels (positive ints).
+        in_keys: image keys (default ``[("observation", "image")]``).
+        out_keys: where the resized images go (default: ``in_keys``, replacing them).
+
+    ``TransformedEnv(env, ResizeImage(112, 56))``; also works as a module on a TensorDict of any batch
+    shape (``ResizeImage(...)(td)``, e.g. in a replay buffer).
+    """
+
+    def __init__(self, h: int, w: int, in_keys=None, out_keys=None):
+        self.size = (_pixels("h", h), _pixels("w", w))
+        in_keys = [keys.OBS_IMAGE] if in_keys is None else list(in_keys)
+        out_keys = list(in_keys) if out_keys is None else list(out_keys)
+        if not in_keys or len(in_keys) != len(out_keys):
+            raise ValueError(f"in_keys/out_keys: expected as many output keys as image keys (at least one), "
+                             f"got {in_keys}, {out_keys}")
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
+
+    def _apply_transform(self, images: torch.Tensor) -> torch.Tensor:
+        """``[*B, C, H, W]`` → ``[*B, C, h, w]``, the same dtype."""
+        if not isinstance(images, torch.Tensor) or images.dim() < 3:
+            raise ValueError(f"{self.in_keys}: expected images [*B, C, H, W], got "
+                             f"{list(images.shape) if isinstance(images, torch.Tensor) else type(images).__name__}")
+        if images.dtype == torch.uint8:
+            return resize_uint8(images, self.size)
+        if not images.is_floating_point():
+            raise TypeError(f"{self.in_keys}: expected uint8 or floating images, got {images.dtype}")
+        if tuple(images.shape[-2:]) == self.size:
+            return images
+        x = images.reshape(-1, *images.shape[-3:]).float()
+        x = F.interpolate(x, size=self.size, mode="bilinear", align_corners=False, antialias=True)
+        return x.to(images.dtype).reshape(*images.shape[:-2], *self.size)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        tolerant = self.missing_tolerance  # a partial reset may carry no image
+        self.set_missing_tolerance(True)
+        try:
+            return self._call(tensordict_reset)
+        finally:
+            self.set_missing_tolerance(tolerant)
+
+    def _resize_spec(self, spec, key):
+        if len(spec.shape) < 3:
+            raise ValueError(f"ResizeImage: {key!r} is not an image spec [*B, C, H, W]: shape {list(spec.shape)}")
+        spec = spec.clone()
+        shape = torch.Size([*spec.shape[:-2], *self.size])
+        space = getattr(spec, "space", None)
+        if isinstance(space, ContinuousBox):
+            space.low = space.low.amin(dim=(-2, -1), keepdim=True).expand(shape).clone()
+            space.high = space.high.amax(dim=(-2, -1), keepdim=True).expand(shape).clone()
+        spec.shape = shape
+        return spec
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        for in_key, out_key in zip(self.in_keys, self.out_keys):
+            if in_key not in observation_spec.keys(include_nested=True):
+                raise KeyError(f"ResizeImage: the env's observation spec has no image key {in_key!r}")
+            observation_spec[out_key] = self._resize_spec(observation_spec[in_key], in_key)
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(h={self.size[0]}, w={self.size[1]}, in_keys={self.in_keys}, out_keys={self.out_keys})"

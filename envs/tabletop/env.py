@@ -3,11 +3,20 @@
 One step is one primitive (pick-and-place, or a push for push tasks). Unbatched env
 (``batch_size=[]``); run several with ``ParallelEnv``.
 
-Observation: ``("observation", "image")`` uint8 ``[3, 320, 160]``, ``("observation", "height")``
-float32 ``[1, 320, 160]`` (metres above the table), ``"language_instruction"`` (str),
-``"success"`` bool ``[1]``. Action: ``("action", "pick")`` and ``("action", "place")`` float32
-``[3]`` = (x, y, yaw) in metres / radians (for a push: start and end of the sweep; yaw unused).
-Positions outside the workspace are clipped to it.
+Observation: ``("observation", "image")`` uint8 ``[3, 320, 160]`` in ``[0, 255]``,
+``("observation", "height")`` float32 ``[1, 320, 160]`` (metres above the table),
+``"language_instruction"`` (str), ``"success"`` bool ``[1]`` (an observation entry, False at reset: the
+task is solved). Action: ``("action", "pick")`` and ``("action", "place")`` float32 ``[3]`` = (x, y, yaw)
+in metres / radians (for a push: start and end of the sweep; yaw unused). Positions outside the
+workspace are clipped to it. ``reward`` float32 ``[1]`` is the step's gain in task progress;
+``terminated`` is set on success, ``truncated`` after the task's ``max_steps``, ``done`` = either.
+
+Seeding (the rule of every env in ``lavaman_rl.envs``): after ``env.set_seed(s)`` the next reset builds
+scene ``s`` and each further reset the next one (``s + 1``, ``s + 2``, ...), whatever the env did before;
+``env.episode_seed`` is the seed of the current episode (scene ``s`` is built from
+``numpy.random.default_rng(s)``). ``set_seed`` returns TorchRL's next seed
+(``torchrl._utils.seed_generator(s)``), the one ``ParallelEnv`` gives its next worker. Before the first
+``set_seed`` the scenes start at a random seed.
 """
 
 from __future__ import annotations
@@ -32,8 +41,8 @@ class TabletopEnv(EnvBase):
     """A tabletop task (``task`` in ``TASKS``) for ``split`` ("train" | "val" | "test") and
     ``mode`` (the task's variant: "seen" | "unseen" | "full" colours/objects).
 
-    ``env.set_seed(s)`` makes the next reset build scene ``s`` (then ``s+1``, ...), so the same
-    seed gives a bit-identical first observation and the same oracle demonstration.
+    ``env.set_seed(s)`` makes the next reset build scene ``s`` (then ``s+1``, ...; ``episode_seed``), so
+    the same seed gives a bit-identical first observation and the same oracle demonstration.
     ``env.oracle()`` returns the oracle's next action as a TensorDict.
     """
 
