@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Categorical, Composite, NonTensor, Unbounded
 from torchrl.envs import EnvBase
 
@@ -172,11 +173,17 @@ class TabletopEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
 
-class OraclePolicy:
-    """Policy for ``env.rollout``: writes ``env.oracle()`` into the input TensorDict."""
+class OraclePolicy(TensorDictModuleBase):
+    """The env's scripted expert as a TorchRL policy (``env.rollout(policy=OraclePolicy(env))``, a
+    collector): writes ``env.oracle()``'s ``ACTION_PICK`` / ``ACTION_PLACE`` into the input TensorDict.
+    It reads the simulator state, not the observation, so ``in_keys`` is empty."""
+
+    in_keys: list = []
+    out_keys = [keys.ACTION_PICK, keys.ACTION_PLACE]
 
     def __init__(self, env: TabletopEnv):
+        super().__init__()
         self.env = env
 
-    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
         return td.update(self.env.oracle())
