@@ -27,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from lavaman_rl.atomic import atomic_write, atomic_write_text
-from lavaman_rl.data.collect import split_seeds
+from lavaman_rl.data.seeds import split_seeds
 from lavaman_rl.deploy import DeployPipeline, load_policy
 from lavaman_rl.deploy.episode import run_sim_episode, summarise_episodes
 from lavaman_rl.deploy.sim import WORKSPACE_POSE, sim_cameras

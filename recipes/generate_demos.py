@@ -29,7 +29,7 @@ import torch
 from omegaconf import DictConfig
 
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, first_seed
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, Quota, fill_quotas
 from lavaman_rl.data.seeded_demos import tabletop_demo_task

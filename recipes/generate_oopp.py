@@ -34,7 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.data.collect import first_seed
+from lavaman_rl.data.seeds import first_seed
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, Quota, fill_quotas
 from lavaman_rl.data.pairs import PairWriter

@@ -6,7 +6,7 @@
 
 Writes ``results.json`` ({method: {Minimum, Medium, Maximum, Total: {acc, n}}}), ``results.md`` (the
 table), ``predictions.png`` (a few evaluation images with target and predicted boxes) and, per method,
-``<method>/metrics.jsonl`` and ``<method>/box_head.safetensors``.
+``<method>/metrics.jsonl`` and ``<method>/box_head.{safetensors,json}`` (``load_box_head``).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from lavaman_rl import keys
 from lavaman_rl.data.grounding import OCIDRefDataset, clutter_of, collate, write_ocidref
 from lavaman_rl.evaluate.grounding import accuracy_by_clutter, evaluate_grounding, grounding_table
 from lavaman_rl.modules import make_lavaman
-from lavaman_rl.modules.heads.grounding import BoxHead, box_iou, giou_loss
+from lavaman_rl.modules.heads.grounding import BoxHead, box_iou, giou_loss, load_box_head
 from lavaman_rl.train.grounding import GroundingConfig, train_grounding
 
 COLOURS = {"red": (220, 30, 30), "green": (30, 200, 40), "blue": (30, 40, 220)}
@@ -122,8 +122,9 @@ def test_short_training_learns_to_ground(tmp_path, fusion_block):
     backbone, head = train_grounding(model, train, cfg, tmp_path / "run")
     rows = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["loss"] < 0.6 * rows[0]["loss"]
-    assert (tmp_path / "run/box_head.safetensors").is_file()
     acc, pred = evaluate_grounding(backbone, head, val)
     assert pred.shape == (len(val), 4)
     # three candidate squares per image: well above what picking a square at random gives
     assert acc["Total"]["acc"] > 0.5, acc
+    reloaded, again = evaluate_grounding(backbone, load_box_head(tmp_path / "run"), val)  # the saved head
+    assert torch.equal(again, pred) and reloaded == acc

@@ -15,15 +15,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
-from safetensors.torch import save_file
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write
 from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.data.grounding import backbone_features, collate
-from lavaman_rl.modules import encoder_fusion
-from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head
+from lavaman_rl.modules import encoder_fusion, save_lavaman
+from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head, save_box_head
 
 @dataclass
 class GroundingConfig:
@@ -44,7 +42,8 @@ def box_loss(pred: torch.Tensor, target: torch.Tensor, giou_weight: float) -> to
 
 def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.PathLike | None = None):
     """Trains a box head (and, unfrozen, the backbone) on ``train_set`` (an ``OCIDRefDataset``).
-    Returns ``(backbone, head)``; writes ``metrics.jsonl`` and ``box_head.safetensors`` to ``out_dir``."""
+    Returns ``(backbone, head)``; writes ``metrics.jsonl``, the head (``save_box_head``, loadable by
+    ``load_box_head``) and, when the backbone was fine-tuned, ``backbone/`` (``save_lavaman``) to ``out_dir``."""
     torch.manual_seed(cfg.seed)
     backbone = encoder_fusion(model)
     c = model.config  # FUSED_TEXT: projected to the width by the "cross" fusion, at the text width by "biattn"
@@ -81,7 +80,8 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
             log.log({"step": step, "loss": loss.item(), "lr": sched.get_last_lr()[0]})
     if out is not None:
         log.close()
-        state = {k: v.detach().contiguous() for k, v in head.state_dict().items()}
-        atomic_write(out / "box_head.safetensors", lambda tmp: save_file(state, tmp))
+        save_box_head(head, out)
+        if not cfg.freeze_backbone:  # fine-tuned with the head
+            save_lavaman(model, out / "backbone")
         (out / "grounding_config.json").write_text(json.dumps(asdict(cfg), indent=2))
     return backbone, head

@@ -9,15 +9,21 @@ sigmoid; the output is the normalised box ``(x1, y1, x2, y2)`` written to ``GROU
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
+
 import torch
+from safetensors.torch import load_file, save_file
 from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lavaman_rl import keys
+from lavaman_rl.atomic import atomic_write, atomic_write_text
 
 from ..vit import attend
 
-__all__ = ["BoxHead", "make_box_head", "box_iou", "giou_loss"]
+__all__ = ["BoxHead", "make_box_head", "save_box_head", "load_box_head", "box_iou", "giou_loss"]
 
 
 class BoxHead(nn.Module):
@@ -53,6 +59,28 @@ def make_box_head(width: int, hidden: int = 256, heads: int = 4, text_width: int
     """:class:`BoxHead` reading ``FUSED``, ``FUSED_TEXT``, ``TEXT_VALID`` and writing ``GROUNDING_PRED``."""
     return TensorDictModule(BoxHead(width, hidden, heads, text_width), in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_VALID],
                             out_keys=[keys.GROUNDING_PRED])
+
+
+def save_box_head(head: TensorDictModule, directory: str | os.PathLike) -> Path:
+    """``directory/box_head.safetensors`` + ``box_head.json`` (its sizes), each written atomically."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    box = head.module
+    state = {k: v.detach().cpu().contiguous() for k, v in box.state_dict().items()}
+    atomic_write(out / "box_head.safetensors", lambda tmp: save_file(state, tmp))
+    atomic_write_text(out / "box_head.json", json.dumps({"width": box.width, "hidden": box.mlp[1].out_features,
+                                                         "heads": box.heads, "text_width": box.text_width}))
+    return out
+
+
+def load_box_head(directory: str | os.PathLike, map_location: str = "cpu") -> TensorDictModule:
+    """The head :func:`save_box_head` wrote to ``directory``."""
+    d = Path(directory)
+    if not (d / "box_head.json").is_file() or not (d / "box_head.safetensors").is_file():
+        raise FileNotFoundError(f"no box head at {str(d)!r} (expected box_head.json and box_head.safetensors)")
+    head = make_box_head(**json.loads((d / "box_head.json").read_text()))
+    head.module.load_state_dict(load_file(str(d / "box_head.safetensors"), device=str(map_location)))
+    return head
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
