@@ -31,7 +31,7 @@ from lavaman_rl.text import plain_text
 STEP = "step"
 
 
-def _hwc(img) -> np.ndarray:
+def hwc_uint8(img) -> np.ndarray:
     """uint8 image ``[3, H, W]`` / ``[H, W, 3]`` (tensor or array) → contiguous ``[H, W, 3]``."""
     a = img.detach().cpu().numpy() if isinstance(img, torch.Tensor) else np.asarray(img)
     if a.dtype != np.uint8:
@@ -88,7 +88,7 @@ class RerunLog:
         self.rec.log(entity, self._rr.Scalars(float(value)))
 
     def image(self, entity: str, img, jpeg: bool = True) -> None:
-        im = self._rr.Image(_hwc(img))
+        im = self._rr.Image(hwc_uint8(img))
         self.rec.log(entity, im.compress(jpeg_quality=self.jpeg_quality) if jpeg else im)
 
     def text(self, entity: str, text) -> None:

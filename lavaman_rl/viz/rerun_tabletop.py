@@ -19,13 +19,12 @@ whenever a new method starts, with every method so far.
 from __future__ import annotations
 
 import os
-import uuid
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from lavaman_rl.text import plain_text
+from lavaman_rl.viz.rerun_log import RerunLog, hwc_uint8
 
 __all__ = ["TabletopRecorder", "heatmap_overlay"]
 
@@ -40,11 +39,6 @@ def heatmap_overlay(image: np.ndarray, heat: np.ndarray, alpha: float = 0.6) -> 
     return ((1 - alpha) * image.astype(np.float32) + alpha * colour).clip(0, 255).astype(np.uint8)
 
 
-def _hwc(img: torch.Tensor | np.ndarray) -> np.ndarray:
-    a = img.detach().cpu().numpy() if isinstance(img, torch.Tensor) else np.asarray(img)
-    return np.ascontiguousarray(a.transpose(1, 2, 0)) if a.ndim == 3 and a.shape[0] in (1, 3) else a
-
-
 class TabletopRecorder:
     """Writes one ``.rrd`` file: per episode ``start_episode``, ``log_step`` per action, ``end_episode``."""
 
@@ -52,10 +46,8 @@ class TabletopRecorder:
         import rerun as rr
 
         self.rr = rr
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.rec = rr.RecordingStream(app_id, recording_id=recording_id or str(uuid.uuid4()))
-        self.rec.save(str(self.path))
+        self.log = RerunLog(path, app_id=app_id, recording_id=recording_id)  # the project's one file-backed stream
+        self.path, self.rec = self.log.path, self.log.rec
         self.global_step = 0
         self.episode = -1
         self.episode_step = 0
@@ -105,7 +97,7 @@ class TabletopRecorder:
         ``pixel_to_world(rows, cols, height) -> [K, 3]`` draws the height map in 3D."""
         rr, m = self.rr, self.method
         self._time()
-        img = _hwc(image)
+        img = hwc_uint8(image)
         self.rec.log(f"{m}/image", rr.Image(img).compress(jpeg_quality=90))
         self.rec.log(f"{m}/instruction", rr.TextDocument(plain_text(instruction)))
         pick_h = pick_prob.detach().float().cpu().numpy()
@@ -113,7 +105,7 @@ class TabletopRecorder:
         self.rec.log(f"{m}/pick_heatmap", rr.Image(heatmap_overlay(img, pick_h)).compress(jpeg_quality=90))
         self.rec.log(f"{m}/place_heatmap", rr.Image(heatmap_overlay(img, place_h)).compress(jpeg_quality=90))
         if goal_pred is not None:
-            self.rec.log(f"{m}/goal_pred", rr.Image(_hwc(goal_pred)).compress(jpeg_quality=90))
+            self.rec.log(f"{m}/goal_pred", rr.Image(hwc_uint8(goal_pred)).compress(jpeg_quality=90))
         # Points2D take (x, y) = (col, row)
         self.rec.log(
             f"{m}/image/actions",
@@ -150,7 +142,7 @@ class TabletopRecorder:
         action; its ``height`` ``[1, H, W]`` as 3D points with ``pixel_to_world``) and the totals."""
         rr, m = self.rr, self.method
         self._time()
-        img = _hwc(image)
+        img = hwc_uint8(image)
         self.rec.log(f"{m}/image", rr.Image(img).compress(jpeg_quality=90))
         if height is not None and pixel_to_world is not None:
             self._points(img, height, pixel_to_world)
@@ -161,5 +153,5 @@ class TabletopRecorder:
         self.global_step += 1
 
     def close(self) -> None:
-        self.rec.flush()
+        self.log.close()
         self.rec.disconnect()
