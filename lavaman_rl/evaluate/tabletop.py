@@ -19,7 +19,7 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, split_seeds
+from lavaman_rl.data.seeds import split_seeds
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.workspace import pixels_to_xyz
@@ -39,67 +39,49 @@ def _make_env(task: str, split: str, mode: str | None):
     return TabletopEnv(**kwargs)
 
 
-def _max_steps(env, task: str) -> int:
-    for obj in (env, getattr(env, "task", None)):
-        v = getattr(obj, "max_steps", None)
-        if isinstance(v, int) and v > 0:
-            return v
-    from lavaman_rl.envs.tabletop import TASKS
-
-    return int(TASKS[task].max_steps)
-
-
-def _scalar(td: TensorDictBase, key, default=0.0) -> float:
-    v = td.get(key, None)
-    return default if v is None else float(v.reshape(-1)[0])
-
-
 def run_episode(env, policy: AffordancePolicy, seed: int, recorder=None, method: str = "policy",
                 task: str = "", max_steps: int | None = None) -> dict:
-    """Roll out one episode from ``seed``; returns ``{seed, total_reward, success, steps}``. With a
-    ``recorder``, every step and then the final observation (``next`` of the last step) with the totals."""
-    from torchrl.envs.utils import step_mdp
-
+    """Roll out one episode from ``seed`` with ``env.rollout`` (until done, at most the scene's own step
+    limit ``env.max_steps``); returns ``{seed, total_reward, success, steps}``, success being the env's
+    own (``("next", "success")`` of the last step, which terminates the episode). With a ``recorder``,
+    every step of the rollout and then the final observation (``next`` of the last step) with the totals."""
     env.set_seed(seed)
-    td = env.reset()
-    max_steps = max_steps or _max_steps(env, task)
+    first = env.reset()
+    td = env.rollout(max_steps=max_steps or env.max_steps, policy=policy, auto_reset=False, tensordict=first,
+                     break_when_any_done=True)
+    rewards = td.get(("next", keys.REWARD)).reshape(-1).tolist()
+    success = bool(td.get(("next", keys.SUCCESS))[-1].item())
     if recorder is not None:
-        recorder.start_episode(method, task, seed, plain_text(td.get(keys.INSTRUCTION)))
-    total, steps, success = 0.0, 0, False
-    nxt = td
-    for _ in range(max_steps):
-        instruction = plain_text(td.get(keys.INSTRUCTION))
-        td = policy(td)
-        td = env.step(td)
-        nxt = td.get("next")
-        reward = _scalar(nxt, keys.REWARD)
+        _record(recorder, policy, td, method, task, seed)
+    return {"seed": seed, "total_reward": float(sum(rewards)), "success": success, "steps": len(rewards)}
+
+
+def _record(recorder, policy: AffordancePolicy, td: TensorDictBase, method: str, task: str, seed: int) -> None:
+    """Every step of a rollout ``td [T]`` (observation, affordance maps, actions, predicted goal, reward,
+    success so far), then the final observation with the episode totals."""
+    recorder.start_episode(method, task, seed, plain_text(td[0].get(keys.INSTRUCTION)))
+    total = 0.0
+    for t in range(td.batch_size[0]):
+        step = td[t]
+        nxt = step.get("next")
+        reward = float(nxt.get(keys.REWARD).reshape(-1)[0])
         total += reward
-        steps += 1
-        success = bool(_scalar(nxt, keys.SUCCESS, 0.0)) or total > SUCCESS_THRESHOLD
-        if recorder is not None:
-            height = td.get(keys.OBS_HEIGHT)
-            pick_pix = td.get(keys.AFFORD_PICK_PIX)
-            place_pix = td.get(keys.AFFORD_PLACE_PIX)
-            b_h = height[None]
-            pick_xyz = pixels_to_xyz(pick_pix[None], b_h)[0].float().tolist()
-            place_xyz = pixels_to_xyz(place_pix[None], b_h)[0].float().tolist()
-            goal = td.get(keys.GOAL_PRED, None)
-            goal_u8 = policy.model.backbone.head.to_uint8(goal[None])[0] if goal is not None else None
-            recorder.log_step(
-                td.get(keys.OBS_IMAGE), height, instruction,
-                torch.softmax(td.get(keys.AFFORD_PICK).float().reshape(-1), 0).reshape(td.get(keys.AFFORD_PICK).shape),
-                torch.softmax(td.get(keys.AFFORD_PLACE).float().reshape(-1), 0).reshape(td.get(keys.AFFORD_PLACE).shape),
-                tuple(pick_pix.tolist()), tuple(place_pix.tolist()), pick_xyz, place_xyz, reward, success,
-                goal_pred=goal_u8,
-                pixel_to_world=_grid_xyz,
-            )
-        done = bool(_scalar(nxt, keys.DONE, 0.0))
-        if done or success:
-            break
-        td = step_mdp(td)
-    if recorder is not None:
-        recorder.end_episode(total, success, nxt.get(keys.OBS_IMAGE), nxt.get(keys.OBS_HEIGHT, None), _grid_xyz)
-    return {"seed": seed, "total_reward": total, "success": success, "steps": steps}
+        height = step.get(keys.OBS_HEIGHT)
+        pick_pix, place_pix = step.get(keys.AFFORD_PICK_PIX), step.get(keys.AFFORD_PLACE_PIX)
+        pick_xyz = pixels_to_xyz(pick_pix[None], height[None])[0].float().tolist()
+        place_xyz = pixels_to_xyz(place_pix[None], height[None])[0].float().tolist()
+        goal = step.get(keys.GOAL_PRED, None)
+        goal_u8 = policy.model.backbone.head.to_uint8(goal[None])[0] if goal is not None else None
+        pick, place = step.get(keys.AFFORD_PICK).float(), step.get(keys.AFFORD_PLACE).float()
+        recorder.log_step(
+            step.get(keys.OBS_IMAGE), height, plain_text(step.get(keys.INSTRUCTION)),
+            torch.softmax(pick.reshape(-1), 0).reshape(pick.shape), torch.softmax(place.reshape(-1), 0).reshape(place.shape),
+            tuple(pick_pix.tolist()), tuple(place_pix.tolist()), pick_xyz, place_xyz, reward,
+            bool(nxt.get(keys.SUCCESS).item()), goal_pred=goal_u8, pixel_to_world=_grid_xyz,
+        )
+    last = td[-1].get("next")
+    recorder.end_episode(total, bool(last.get(keys.SUCCESS).item()), last.get(keys.OBS_IMAGE),
+                         last.get(keys.OBS_HEIGHT, None), _grid_xyz)
 
 
 def _grid_xyz(rows: torch.Tensor, cols: torch.Tensor, height: torch.Tensor):
