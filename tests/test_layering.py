@@ -166,7 +166,10 @@ def test_no_import_cycles():
 @pytest.mark.parametrize("module", ["lavaman_rl.train.affordance", "lavaman_rl.train.pretrain",
                                     "lavaman_rl.modules.heads.affordance_policy", "lavaman_rl.core.pretext_metrics"])
 def test_training_and_policy_code_load_no_simulator(module):
-    code = (f"import sys, {module}; bad = sorted(m for m in ('pybullet', 'mujoco', 'mani_skill', 'sapien', 'trimesh') "
-            "if m in sys.modules); print(bad); sys.exit(1 if bad else 0)")
+    """Neither the project's envs (PyBullet tabletop, OOPP object library, ManiSkill) nor their engines.
+    (``import torchrl`` itself imports mujoco when it is installed, for TorchRL's own mujoco envs.)"""
+    code = (f"import sys, {module}; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('pybullet', 'mani_skill', 'sapien', 'trimesh') or m.startswith('lavaman_rl.envs')); "
+            "print(bad); sys.exit(1 if bad else 0)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, f"importing {module} loads {run.stdout.strip()} {run.stderr[-2000:]}"

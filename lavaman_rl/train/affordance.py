@@ -35,6 +35,7 @@ from tqdm import tqdm
 from lavaman_rl import keys
 from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint
 from lavaman_rl.core.metrics_log import MetricsLog
+from lavaman_rl.core.sampling import uniform_buffer
 from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.demos import DemoStore, episode_instructions
 from lavaman_rl.images import resize_uint8
@@ -295,11 +296,13 @@ def finetune(
     with_goal = cfg.goal_loss > 0
     bar = tqdm(total=cfg.steps, initial=step, desc=desc, disable=not progress, dynamic_ncols=True)
     t0 = time.time()
+    # the steps stay memory-mapped in their stores; the buffer samples their indices (from ``gen``, checkpointed)
+    steps = uniform_buffer(TensorDict({"step": torch.arange(len(data))}, batch_size=[len(data)]), cfg.batch_size, gen)
     with MetricsLog(out / "metrics.jsonl", resume_step=step if ckpts else None, logger=logger) as mf:
         while step < cfg.steps:
             for g in opt.param_groups:
                 g["lr"] = g["base_lr"] * lr_factor(step)
-            idx = torch.randint(len(data), (cfg.batch_size,), generator=gen).tolist()
+            idx = steps.sample()["step"].tolist()
             td = data.batch(idx, goal=with_goal)
             if cfg.augment:
                 augment_demo_batch(td, cfg.max_angle, cfg.max_shift, gen)

@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.core.metrics_log import MetricsLog
+from lavaman_rl.core.sampling import uniform_buffer
 
 __all__ = ["BCConfig", "train_bc"]
 
@@ -48,20 +49,19 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
         raise ValueError(f"cfg: expected steps >= 0, batch_size >= 1, eval_every >= 1, got {cfg}")
     metrics = MetricsLog(metrics_path, append=True) if metrics_path is not None else None  # one file, rows per run
     gen = torch.Generator().manual_seed(cfg.seed)
-    target = data.get(keys.ACTION).float()
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-    n = data.batch_size[0]
     rows: list[dict] = []
     running = 0.0
     bar = tqdm(range(1, cfg.steps + 1), desc=desc, leave=False, mininterval=2.0)
-    inputs = data.exclude(keys.ACTION)
+    batches = uniform_buffer(data.select(*policy.in_keys, keys.ACTION), cfg.batch_size, gen)
     outer_threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     policy.train()
     for step in bar:
-        idx = torch.randint(n, (cfg.batch_size,), generator=gen)
-        pred = policy(inputs[idx]).get(keys.ACTION)
-        loss = torch.nn.functional.mse_loss(pred, target[idx])
+        batch = batches.sample()
+        target = batch.get(keys.ACTION).float()
+        pred = policy(batch.exclude(keys.ACTION)).get(keys.ACTION)
+        loss = torch.nn.functional.mse_loss(pred, target)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

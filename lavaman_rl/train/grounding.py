@@ -15,10 +15,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.core.metrics_log import MetricsLog
+from lavaman_rl.core.sampling import uniform_buffer
 from lavaman_rl.data.grounding import backbone_features, collate
 from lavaman_rl.modules import encoder_fusion, save_lavaman
 from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head, save_box_head
@@ -61,13 +63,17 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
         out.mkdir(parents=True, exist_ok=True)
         log = MetricsLog(out / "metrics.jsonl")
     gen = torch.Generator().manual_seed(cfg.seed)
+    if cfg.freeze_backbone:  # the cached features themselves; else the examples' indices
+        batches = uniform_buffer(feats, cfg.batch, gen)
+    else:
+        batches = uniform_buffer(TensorDict({"example": torch.arange(len(train_set))}, batch_size=[len(train_set)]),
+                                 cfg.batch, gen)
     bar = tqdm(range(cfg.steps), desc="grounding head", leave=False)
     for step in bar:
         if cfg.freeze_backbone:
-            idx = torch.randint(len(feats), (cfg.batch,), generator=gen)
-            td = feats[idx]
+            td = batches.sample().exclude("index")
         else:
-            idx = torch.randint(len(train_set), (cfg.batch,), generator=gen)
+            idx = batches.sample()["example"].tolist()
             td = backbone(collate([train_set[int(i)] for i in idx]))
         pred = head(td).get(keys.GROUNDING_PRED)
         loss = box_loss(pred, td.get(keys.GROUNDING_BOX), cfg.giou_weight)
