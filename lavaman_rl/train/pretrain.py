@@ -244,29 +244,21 @@ def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, 
 # ---------------------------------------------------------------------------------------------
 # the loop
 # ---------------------------------------------------------------------------------------------
-def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | os.PathLike,
-             heldout_root: str | os.PathLike | None = None,
-             extra_heldout: dict[str, str | os.PathLike] | None = None, logger=None) -> dict:
-    """Train (or resume) in ``out_dir``; returns a summary dict (also written to ``summary.json``).
-    ``logger``: a ``torchrl.record.loggers.Logger`` that receives the scalars of ``metrics.jsonl`` too.
+@dataclass
+class PretrainData:
+    """The pair sets of a run: ``train`` and ``heldout`` (``heldout_eval``: the evenly spaced held-out
+    pairs scored during training) and ``full`` (the training root as read, for its summary)."""
 
-    Held-out pairs: ``heldout_root`` when given (e.g. other scenes), else a ``cfg.val_fraction``
-    random split of ``pairs_root``. ``extra_heldout`` ({name: pair root}, e.g. OOPP held-out
-    classes) are evaluated at the end only, into ``pretext/<name>/`` and ``summary["pretext_<name>"]``."""
-    out = Path(out_dir)
-    d = init_distributed(cfg.device)
-    if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
-    if d.main:
-        out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    model = build_model(cfg).to(d.device)
-    model.train()
-    mask_gen = torch.Generator(device=d.device).manual_seed(cfg.seed * 1000 + d.rank)
-    model.masker.generator = mask_gen
-    amp_dtype = autocast_dtype(cfg.amp, d.device)
+    full: PairDataset
+    train: PairDataset
+    heldout: PairDataset
+    heldout_eval: PairDataset
+    pairs_root: Path
 
+
+def make_data(cfg: PretrainConfig, pairs_root, heldout_root, out: Path, d: DistInfo) -> PretrainData:
+    """Pair sets at ``cfg.image_size`` (a resized copy under ``out/cache`` with ``cfg.resized_copy``);
+    held out: ``heldout_root``, else a ``cfg.val_fraction`` split of ``pairs_root``."""
     if cfg.resized_copy:
         cached = out / "cache" / f"{Path(pairs_root).name}-{cfg.image_size[0]}x{cfg.image_size[1]}"
         if d.main:
@@ -284,41 +276,118 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     # the held-out pairs evaluated during training: evenly spaced over the set, so every source and task is in
     n_eval = min(len(val_ds), cfg.eval_batches * cfg.batch_size)
     val_eval = val_ds.subset(np.linspace(0, len(val_ds) - 1, n_eval).round().astype(np.int64)) if n_eval else val_ds
+    return PretrainData(full, train_ds, val_ds, val_eval, Path(pairs_root))
+
+
+def make_sampler(cfg: PretrainConfig, train: PairDataset, d: DistInfo):
+    """The training draw, sharded over ranks: ``MixtureSampler`` with ``cfg.source_weights``, else
+    ``DistributedSampler``; returns ``(sampler, steps per epoch)``."""
     if cfg.source_weights:
-        sampler = MixtureSampler(train_ds, dict(cfg.source_weights), len(train_ds), d.rank, d.world, cfg.seed)
+        sampler = MixtureSampler(train, dict(cfg.source_weights), len(train), d.rank, d.world, cfg.seed)
     else:
-        sampler = DistributedSampler(train_ds, num_replicas=d.world, rank=d.rank, shuffle=True, seed=cfg.seed,
+        sampler = DistributedSampler(train, num_replicas=d.world, rank=d.rank, shuffle=True, seed=cfg.seed,
                                      drop_last=True)
     steps_per_epoch = len(sampler) // cfg.batch_size
     if steps_per_epoch < 1:
-        raise ValueError(f"{len(train_ds)} training pairs over {d.world} process(es) give no full batch of {cfg.batch_size}")
+        raise ValueError(f"{len(train)} training pairs over {d.world} process(es) give no full batch of {cfg.batch_size}")
+    return sampler, steps_per_epoch
 
-    global_batch = cfg.batch_size * d.world
-    lr = cfg.base_lr * global_batch / 256
+
+def make_optimizer(cfg: PretrainConfig, model, d: DistInfo):
+    """AdamW at ``lr = base_lr × global batch / 256`` with linear warmup + cosine decay; returns
+    ``(optimizer, scheduler, lr)``."""
+    lr = cfg.base_lr * cfg.batch_size * d.world / 256
     opt = torch.optim.AdamW(param_groups(model, cfg.weight_decay), lr=lr, betas=cfg.betas)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(cfg.warmup_steps, cfg.total_steps, cfg.min_lr / lr if lr else 0.0))
-    gens = {"mask": mask_gen}
+    return opt, sched, lr
 
-    # every rank keeps its own RNG stream (masks), so each rank checkpoints; rank 0 at the top level
-    ckpt_dir = out / "checkpoints" if d.rank == 0 else out / "checkpoints" / f"rank{d.rank}"
-    step = 0
+
+def restore(ckpt_dir: Path, model, opt, sched, gens: dict, d: DistInfo) -> int:
+    """Resume from the newest checkpoint every rank has; returns its step (0 for a fresh run)."""
     latest = latest_checkpoint(ckpt_dir)
     if d.world > 1:
         latest = _common_checkpoint(ckpt_dir, latest, d)
-    if latest is not None:
-        st = load_checkpoint(latest, model, opt, sched, gens)
-        step = int(st["step"])
-    run_meta_path = out / "run.json"
-    if d.main:
-        if run_meta_path.is_file():
-            run_meta = json.loads(run_meta_path.read_text())
-        else:
-            run_meta = {"recording_id": uuid.uuid4().hex, "config": dataclasses.asdict(cfg), "pairs_root": str(pairs_root),
-                        "heldout_root": str(heldout_root) if heldout_root is not None else None,
-                        "world_size": d.world, "lr": lr, "train_pairs": len(train_ds), "heldout_pairs": len(val_ds),
-                        "sources": full.summary()}
-            run_meta_path.write_text(json.dumps(run_meta, indent=1, default=str))
+    if latest is None:
+        return 0
+    return int(load_checkpoint(latest, model, opt, sched, gens)["step"])
 
+
+def run_meta(out: Path, cfg: PretrainConfig, data: PretrainData, heldout_root, lr: float, d: DistInfo) -> dict:
+    """``out/run.json`` (written once, on the first call): the recording id, config, data and sizes."""
+    path = out / "run.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    meta = {"recording_id": uuid.uuid4().hex, "config": dataclasses.asdict(cfg), "pairs_root": str(data.pairs_root),
+            "heldout_root": str(heldout_root) if heldout_root is not None else None,
+            "world_size": d.world, "lr": lr, "train_pairs": len(data.train), "heldout_pairs": len(data.heldout),
+            "sources": data.full.summary()}
+    path.write_text(json.dumps(meta, indent=1, default=str))
+    return meta
+
+
+def make_recording(out: Path, step: int, recording_id: str, data: PretrainData):
+    """The run's Rerun recording (one file per invocation, one recording id) and the pairs it shows."""
+    from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series  # rerun-sdk: the viz extra
+
+    name = "pretrain.rrd" if step == 0 else f"pretrain_resume_{step:08d}.rrd"
+    rr_log = RerunLog(out / name, app_id="lavaman_pretrain", recording_id=recording_id)
+    src = data.heldout if len(data.heldout) else data.train
+    batch = collate_pairs([src[i] for i in range(min(4, len(src)))])
+    rr_log.send(pairs_blueprint(batch.batch_size[0], training=True), pairs_series(training=True))
+    return rr_log, batch
+
+
+def final_evaluation(cfg: PretrainConfig, model, data: PretrainData, extra_heldout, out: Path, d: DistInfo,
+                     amp_dtype, rr_log, step: int) -> dict:
+    """The pretext metrics of the finished model on the held-out pairs (``out/pretext``) and on each
+    ``extra_heldout`` set (``out/pretext/<name>``), logged to the recording at ``step``."""
+    model.eval()
+    res = {"pretext": evaluate_pretext(model, data.heldout, out / "pretext", batch_size=cfg.batch_size,
+                                       seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)}
+    for name, root in (extra_heldout or {}).items():
+        res[f"pretext_{name}"] = evaluate_pretext(
+            model, PairDataset(root, image_size=cfg.image_size), out / "pretext" / name,
+            batch_size=cfg.batch_size, seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
+    rr_log.step(step)
+    log_metrics(rr_log, res["pretext"])
+    return res
+
+
+def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | os.PathLike,
+             heldout_root: str | os.PathLike | None = None,
+             extra_heldout: dict[str, str | os.PathLike] | None = None, logger=None) -> dict:
+    """Train (or resume) in ``out_dir``; returns a summary dict (also written to ``summary.json``).
+    ``logger``: a ``torchrl.record.loggers.Logger`` that receives the scalars of ``metrics.jsonl`` too.
+
+    Held-out pairs: ``heldout_root`` when given (e.g. other scenes), else a ``cfg.val_fraction``
+    random split of ``pairs_root``. ``extra_heldout`` ({name: pair root}, e.g. OOPP held-out
+    classes) are evaluated at the end only, into ``pretext/<name>/`` and ``summary["pretext_<name>"]``.
+    The pieces (``make_data``, ``make_sampler``, ``make_optimizer``, ``restore``, ``make_recording``,
+    ``final_evaluation``) are this module's factories."""
+    out = Path(out_dir)
+    d = init_distributed(cfg.device)
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    if d.main:
+        out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    model = build_model(cfg).to(d.device)
+    model.train()
+    mask_gen = torch.Generator(device=d.device).manual_seed(cfg.seed * 1000 + d.rank)
+    model.masker.generator = mask_gen
+    amp_dtype = autocast_dtype(cfg.amp, d.device)
+    data = make_data(cfg, pairs_root, heldout_root, out, d)
+    sampler, steps_per_epoch = make_sampler(cfg, data.train, d)
+    opt, sched, lr = make_optimizer(cfg, model, d)
+    gens = {"mask": mask_gen}
+    # every rank keeps its own RNG stream (masks), so each rank checkpoints; rank 0 at the top level
+    ckpt_dir = out / "checkpoints" if d.rank == 0 else out / "checkpoints" / f"rank{d.rank}"
+    step = restore(ckpt_dir, model, opt, sched, gens, d)
+    rr_log = viz_batch = metrics_f = None
+    if d.main:
+        meta = run_meta(out, cfg, data, heldout_root, lr, d)
+        rr_log, viz_batch = make_recording(out, step, meta["recording_id"], data)
     loss_mod = PretextLoss(model)
     if d.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
@@ -326,26 +395,17 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
         loss_mod = DDP(loss_mod, device_ids=[d.device.index] if d.device.type == "cuda" else None,
                        find_unused_parameters=True)
 
-    rr_log = None
-    viz_batch = None
-    if d.main:
-        from lavaman_rl.viz.blueprints import pairs_blueprint, pairs_series  # rerun-sdk: the viz extra
-
-        name = "pretrain.rrd" if step == 0 else f"pretrain_resume_{step:08d}.rrd"
-        rr_log = RerunLog(out / name, app_id="lavaman_pretrain", recording_id=run_meta["recording_id"])
-        viz_src = val_ds if len(val_ds) else train_ds
-        viz_batch = collate_pairs([viz_src[i] for i in range(min(4, len(viz_src)))])
-        rr_log.send(pairs_blueprint(viz_batch.batch_size[0], training=True), pairs_series(training=True))
-
+    global_batch = cfg.batch_size * d.world
     stop = min(cfg.total_steps, cfg.stop_after if cfg.stop_after is not None else cfg.total_steps)
-    metrics_f = MetricsLog(out / "metrics.jsonl", resume_step=step, logger=logger) if d.main else None
+    if d.main:
+        metrics_f = MetricsLog(out / "metrics.jsonl", resume_step=step, logger=logger)
     bar = tqdm(total=stop, initial=step, desc="pretrain", disable=not d.main, dynamic_ncols=True)
     last_loss = float("nan")
     params = model.trainable_parameters()
     while step < stop:
         epoch, skip = divmod(step, steps_per_epoch)
         batches = _epoch_batches(sampler, epoch, cfg.batch_size, skip)
-        loader = DataLoader(train_ds, batch_sampler=batches, collate_fn=collate_pairs, num_workers=cfg.num_workers)
+        loader = DataLoader(data.train, batch_sampler=batches, collate_fn=collate_pairs, num_workers=cfg.num_workers)
         for b in loader:
             t0 = time.perf_counter()
             start, goal = b[keys.OBS_IMAGE].to(d.device), b[keys.GOAL_IMAGE].to(d.device)
@@ -372,9 +432,9 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                     rr_log.scalar("loss/train", last_loss)
                     rr_log.scalar("lr", rec["lr"])
             if step % cfg.eval_every == 0 or step == stop:
-                if d.main and len(val_ds):
-                    vl = heldout_loss(model, val_eval, cfg.batch_size, cfg.eval_batches, cfg.seed, d.device, amp_dtype,
-                                      cfg.language)
+                if d.main and len(data.heldout):
+                    vl = heldout_loss(model, data.heldout_eval, cfg.batch_size, cfg.eval_batches, cfg.seed, d.device,
+                                      amp_dtype, cfg.language)
                     metrics_f.log({"step": step, **vl})
                     rr_log.step(step)
                     rr_log.scalar("loss/heldout", vl["heldout_loss"])
@@ -398,16 +458,8 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
         if summary["finished"]:
             save_lavaman(model, out / "model")
             _plot_losses(out / "metrics.jsonl", out / "loss.png")
-            if cfg.final_eval and len(val_ds):
-                model.eval()
-                summary["pretext"] = evaluate_pretext(model, val_ds, out / "pretext", batch_size=cfg.batch_size,
-                                                      seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
-                for name, root in (extra_heldout or {}).items():
-                    summary[f"pretext_{name}"] = evaluate_pretext(
-                        model, PairDataset(root, image_size=cfg.image_size), out / "pretext" / name,
-                        batch_size=cfg.batch_size, seed=cfg.seed, device=d.device, amp_dtype=amp_dtype)
-                rr_log.step(step)
-                log_metrics(rr_log, summary["pretext"])
+            if cfg.final_eval and len(data.heldout):
+                summary.update(final_evaluation(cfg, model, data, extra_heldout, out, d, amp_dtype, rr_log, step))
         losses = read_metrics(out / "metrics.jsonl")
         tr = [r["loss"] for r in losses if "loss" in r]
         if tr:
