@@ -77,7 +77,7 @@ def profile(init: str | None, demos: str, cfg: FinetuneConfig, steps: int, warmu
         td.set(keys.AFFORD_PICK_PIX, pp)
         rec["augmentation"] = 1e3 * (time.perf_counter() - t)
         t = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.amp != "fp32"):
             model(td)
         fwd = 1e3 * (time.perf_counter() - t)
         rec.update(timer.ms)
@@ -111,7 +111,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     variants = {
         "bf16, backbone trained (default)": (FinetuneConfig(batch_size=args.batch_size), "expanded"),
-        "fp32, backbone trained": (FinetuneConfig(batch_size=args.batch_size, bf16=False), "expanded"),
+        "fp32, backbone trained": (FinetuneConfig(batch_size=args.batch_size, amp="fp32"), "expanded"),
         "bf16, backbone frozen": (FinetuneConfig(batch_size=args.batch_size, freeze_backbone=True), "expanded"),
         "bf16, transport place head": (FinetuneConfig(batch_size=args.batch_size, place_head="transport"), "transport"),
     }

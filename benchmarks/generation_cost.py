@@ -61,7 +61,7 @@ def measure(source: str, seeds: list[int], tmp: Path) -> dict:
     kind, _, task = source.partition(":")
     root = tmp / source.replace(":", "_")
     if kind in ("tabletop", "oopp"):
-        from lavaman_rl.data.collect import first_seed
+        from lavaman_rl.data.seeds import first_seed
         from lavaman_rl.data.seeded_demos import tabletop_env
         from lavaman_rl.train.sim_pairs import sim_pairs_task
 

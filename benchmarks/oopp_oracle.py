@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD, split_seeds
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.envs.tabletop import OraclePolicy, TabletopEnv
 from lavaman_rl.envs.tabletop.tasks.packing_objects import PACKING_TASKS
 

@@ -34,6 +34,11 @@ from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss
 
 
+def _bf16(cfg: dict) -> bool:
+    """Whether a run's ``finetune_config.json`` trained under bf16 (``amp``; runs before it: ``bf16``)."""
+    return cfg["amp"] != "fp32" if "amp" in cfg else bool(cfg.get("bf16", True))
+
+
 def training_scenes(policy: AffordancePolicy, task: str, seeds: list[int], mode: str) -> tuple[float, float]:
     """Score and success rate of ``policy`` on the training seeds of ``task``."""
     from lavaman_rl.envs.tabletop import TabletopEnv
@@ -47,7 +52,7 @@ def training_scenes(policy: AffordancePolicy, task: str, seeds: list[int], mode:
 def ms_per_action(policy: AffordancePolicy, task: str, mode: str, n: int) -> float:
     """Median ms of one policy call on the first observation of ``n`` test scenes, each instruction's
     text tokens cached by a first call (an episode repeats its instruction)."""
-    from lavaman_rl.data.collect import split_seeds
+    from lavaman_rl.data.seeds import split_seeds
     from lavaman_rl.envs.tabletop import TabletopEnv
 
     env = TabletopEnv(task=task, split="test", mode=mode)
@@ -74,7 +79,7 @@ def s_per_train_step(model, data: AffordanceDemos, cfg: dict, n: int = 5) -> flo
         td = data.batch(torch.randint(len(data), (cfg["batch_size"],), generator=gen).tolist())
         td.set(keys.AFFORD_PICK_PIX, td.get(keys.LABEL_PICK))
         t0 = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg["bf16"]):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=_bf16(cfg)):
             model(td)
         sum(affordance_loss(td)).backward()
         model.zero_grad(set_to_none=True)

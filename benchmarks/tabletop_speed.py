@@ -30,7 +30,7 @@ import pybullet as p
 import torch
 
 from lavaman_rl import keys
-from lavaman_rl.data.collect import SUCCESS_THRESHOLD, first_seed, split_seeds
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, first_seed, split_seeds
 from lavaman_rl.envs.tabletop import TASKS, TabletopEnv
 
 # Recorded earlier with CLIPort's environment + oracle on a machine of this type (480 Hz physics, three

@@ -10,7 +10,7 @@ tabletop fine-tuning.
 
 Every variant is the pretraining recipe's config (``pretrain.config`` composed with
 ``pretrain.overrides``) with one switch changed (``lavaman_rl.studies.ablations.fig6_variants``),
-mapped onto ``PretrainConfig`` by that recipe's ``pretrain_config`` and trained by
+its ``pretrain`` node a ``PretrainConfig`` (the recipe's ``pretrain_config``), trained by
 ``lavaman_rl.train.pretrain.pretrain`` on the shared pair set in ``out/data`` (generated once by that
 recipe's ``simulator_pairs`` when ``data.pairs`` is null). Then its model is scored on the held-out
 pairs and fine-tuned per ``finetune.tasks`` (``lavaman_rl.studies.data_efficiency.run_cell``).
@@ -34,6 +34,9 @@ from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.studies.ablations import (BASE, FinetuneSpec, PretextSpec, Study, Variant, aggregate, config_diff,
                                            exclusive, fig6_variants, read_variant, run_variant, select_variants,
                                            switches, variant_config, write_outputs)
+from lavaman_rl.train.configs import register_configs
+
+register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 RECIPES = Path(__file__).resolve().parent
 
@@ -60,7 +63,7 @@ def compose_pretrain(name: str, overrides: list[str]) -> DictConfig:
 
 def study_variants(cfg: DictConfig, base: DictConfig) -> list:
     """The study's variants (``variants``; every Fig. 6 one when null)."""
-    every = fig6_variants(list(cfg.mask_ratios), float(base.ablation.mask_ratio))
+    every = fig6_variants(list(cfg.mask_ratios), float(base.pretrain.mask_ratio))
     return select_variants(every, list(cfg.variants) if cfg.variants is not None else None)
 
 
@@ -91,12 +94,19 @@ def shared_data(cfg: DictConfig, base: DictConfig, out: Path, recipe) -> dict:
     return {"pairs": pairs, "heldout": heldout, "extra_heldout": extra}
 
 
+def backbone_shape(base: DictConfig) -> dict:
+    """The pretrained network's shape (``run_cell``'s ``model``) from the pretraining config's ``pretrain`` node."""
+    p = OmegaConf.to_container(base.pretrain, resolve=True)
+    return {"preset": p["preset"], "image_size": list(p["image_size"]), "text_encoder": p["text_encoder"],
+            "overrides": p["model_overrides"]}
+
+
 def make_study(cfg: DictConfig, base: DictConfig, out: Path, data: dict) -> Study:
     f = cfg.finetune
     ft = FinetuneSpec(tasks=list(f.tasks), n_demos=int(f.n_demos), steps=int(f.steps), save_every=int(f.save_every),
                       n_val=int(f.n_val), n_test=int(f.n_test), n_train_scenes=int(f.n_train_scenes), mode=f.mode,
                       train=OmegaConf.to_container(f.train, resolve=True),
-                      model=OmegaConf.to_container(base.model, resolve=True))
+                      model=backbone_shape(base))
     return Study(out, data["pairs"], data["heldout"], data["extra_heldout"],
                  demos_root=Path(f.demos_root) if f.demos_root else None,
                  pretext=PretextSpec(**OmegaConf.to_container(cfg.pretext, resolve=True)), finetune=ft,
@@ -110,8 +120,8 @@ def plan(cfg: DictConfig, base: DictConfig, variants: list, out: Path) -> dict:
     rows = []
     for v in variants:
         if v.drop_sources:
-            sw = {**v.set, "data.source_weights": f"0 for {list(v.drop_sources)}, the pair count for every other source"}
-            diff = {"data.source_weights": [None, sw["data.source_weights"]]}
+            sw = {**v.set, "pretrain.source_weights": f"0 for {list(v.drop_sources)}, the pair count for every other source"}
+            diff = {"pretrain.source_weights": [None, sw["pretrain.source_weights"]]}
         else:
             sw = v.set
             diff = {k: list(d) for k, d in config_diff(base_cfg, variant_config(base, v, None, same)).items()}
@@ -156,7 +166,7 @@ def run(cfg: DictConfig) -> dict:
             atomic_write_text(study.variant_dir(v.name) / "recipe.yaml", OmegaConf.to_yaml(vcfg))
             res = run_variant(v, recipe.pretrain_config(vcfg), study, resolved=switches(v, sources))
             if res is None:
-                bar.write(f"{v.name}: pretraining stopped early (train.stop_after); rerun to continue")
+                bar.write(f"{v.name}: pretraining stopped early (pretrain.stop_after); rerun to continue")
                 continue
             ft = res["finetune"]
             bar.write(f"{v.name}: pretext {res['pretext']['changed_gain_vs_copy_start']:+.3f} changed-patch gain vs "

@@ -27,6 +27,7 @@ column per backbone and the task's success plot.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import re
 import time
@@ -47,8 +48,9 @@ from lavaman_rl.evaluate.kitchen import (
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.modules import build_lavaman, load_lavaman
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
-from lavaman_rl.train.bc import BCConfig, train_bc
-from lavaman_rl.train.pretrain import PretrainConfig, pretrain
+from lavaman_rl.train.bc import train_bc
+from lavaman_rl.train.configs import register_configs
+from lavaman_rl.train.pretrain import pretrain
 from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
 from lavaman_rl.viz.rerun_log import RerunLog
@@ -72,7 +74,7 @@ def write_pairs(store, cfg: DictConfig, root: Path) -> None:
         for task in cfg.tasks:
             for steps, meta in task_demos(store, task, cfg.demos.per_task):
                 T = steps.batch_size[0]
-                ts = sorted({round(i * (T - 1) / (2 * cfg.pretrain.starts_per_demo)) for i in range(cfg.pretrain.starts_per_demo)})
+                ts = sorted({round(i * (T - 1) / (2 * cfg.starts_per_demo)) for i in range(cfg.starts_per_demo)})
                 for view in meta["views"]:
                     imgs = steps.get(demo_image_key(view))
                     for t in ts:
@@ -87,12 +89,7 @@ def get_backbone(cfg: DictConfig, store, out: Path):
     model_dir = out / "pretrain" / "model"
     if not (model_dir / "config.json").is_file():
         write_pairs(store, cfg, out / "pairs")
-        pcfg = PretrainConfig(preset=p.preset, text_encoder=p.text_encoder,
-                              model_overrides=dict(p.get("model_overrides") or {}), batch_size=p.batch_size,
-                              base_lr=p.base_lr, total_steps=p.steps, warmup_steps=max(1, p.steps // 10),
-                              seed=p.seed, eval_every=max(50, p.steps // 3), viz_every=max(50, p.steps // 3),
-                              ckpt_every=max(50, p.steps // 3), eval_batches=2, threads=cfg.threads)
-        pretrain(pcfg, out / "pairs", out / "pretrain")
+        pretrain(OmegaConf.to_object(p), out / "pairs", out / "pretrain")
     return load_lavaman(model_dir), f"LaVA-Man {p.preset} (kitchen pretraining, {p.steps} steps)"
 
 
@@ -117,7 +114,7 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, t
     ev = evaluators[key]
     torch.manual_seed(seed)
     policy = make_mlp_policy(feats[key].get(("lavaman", "embedding")).shape[-1])
-    bc = BCConfig(steps=cfg.bc.steps, batch_size=cfg.bc.batch_size, lr=cfg.bc.lr, eval_every=cfg.bc.eval_every, seed=seed)
+    bc = dataclasses.replace(OmegaConf.to_object(cfg.bc), seed=seed)
     state = {"trial": trial, "recorded": []}
 
     def evaluate(pol, step):
@@ -138,6 +135,9 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, t
                       for r in rows]}
     write_json(run, path)
     return run, state["trial"], state["recorded"]
+
+
+register_configs()  # pretrain/base, bc/base: the schemas of the `pretrain` and `bc` nodes
 
 
 @hydra.main(config_path="config", config_name="bc_franka_kitchen", version_base=None)

@@ -37,6 +37,7 @@ per task with a column per backbone.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import re
 import time
@@ -58,10 +59,13 @@ from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summari
 from lavaman_rl.evaluate.tables import format_score, write_json
 from lavaman_rl.modules import build_lavaman, load_lavaman
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
-from lavaman_rl.train.bc import BCConfig, train_bc
+from lavaman_rl.train.bc import train_bc
 from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
 from lavaman_rl.viz.rerun_log import RerunLog
+from lavaman_rl.train.configs import register_configs
+
+register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 CAMERA = "base_camera"
 TITLES = {"PickCube-v1": "PickCube", "StackCube-v1": "StackCube", "PushCube-v1": "PushCube",
@@ -193,8 +197,7 @@ def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path) -> di
     torch.manual_seed(seed)
     policy = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=data.get(keys.OBS_STATE).shape[-1],
                              action_dim=data.get(keys.ACTION).shape[-1])
-    bc = BCConfig(steps=cfg.bc.steps, batch_size=cfg.bc.batch_size, lr=cfg.bc.lr, eval_every=cfg.bc.eval_every,
-                  seed=seed)
+    bc = dataclasses.replace(OmegaConf.to_object(cfg.bc), seed=seed)
     prefix = f"{slug(name)}/{task}/seed{seed}"
 
     def record(i, td):

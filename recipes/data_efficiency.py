@@ -24,6 +24,9 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from lavaman_rl.studies.data_efficiency import Cell, aggregate, check_targets, read_cell, run_cell, write_outputs
+from lavaman_rl.train.configs import register_configs
+
+register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 
 def cells_of(cfg: DictConfig) -> list[Cell]:

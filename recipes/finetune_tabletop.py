@@ -27,6 +27,9 @@ from lavaman_rl.evaluate.tables import markdown_tables
 from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.affordance import FinetuneConfig
+from lavaman_rl.train.configs import register_configs
+
+register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 
 def demo_stores(tasks: list[str], root: Path, n: int, mode: str) -> list:

@@ -24,6 +24,9 @@ from lavaman_rl.data.grounding import OCIDRefDataset, generate_synthetic
 from lavaman_rl.evaluate.grounding import evaluate_grounding, grounding_table
 from lavaman_rl.modules import load_lavaman, make_lavaman
 from lavaman_rl.train.grounding import GroundingConfig, train_grounding
+from lavaman_rl.train.configs import register_configs
+
+register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 
 def backbone(spec: str, cfg: DictConfig):

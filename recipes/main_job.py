@@ -39,7 +39,10 @@ from lavaman_rl.evaluate.tabletop import split_episode_scores
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.train.affordance import FinetuneConfig
-from lavaman_rl.train.pretrain import PretrainConfig, pretrain
+from lavaman_rl.train.pretrain import pretrain
+from lavaman_rl.train.configs import register_configs
+
+register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 NO_LANGUAGE = "."  # constant instruction of the no-language ablation (the pair format needs a non-empty one)
 LABELS = {
@@ -86,14 +89,8 @@ def stage_pretrain(cfg: DictConfig, pairs: Path, run: Path) -> Path:
     summary = run / "summary.json"
     if (model / "config.json").is_file() and summary.is_file() and json.loads(summary.read_text()).get("finished"):
         return model
-    p = cfg.pretrain
-    pc = PretrainConfig(
-        preset=cfg.model.preset, image_size=tuple(cfg.model.image_size),
-        model_overrides={**OmegaConf.to_container(cfg.model.overrides), "changed_weight": float(p.changed_weight)},
-        batch_size=p.batch_size, base_lr=p.base_lr, warmup_steps=p.warmup_steps, total_steps=p.total_steps,
-        amp=p.amp, mask_ratio=p.mask_ratio, seed=p.seed, threads=int(cfg.threads),
-        eval_every=max(p.total_steps // 4, 1), viz_every=max(p.total_steps // 4, 1), ckpt_every=max(p.total_steps // 4, 1),
-    )
+    pc = OmegaConf.to_object(cfg.pretrain)
+    pc.model_overrides = {**OmegaConf.to_container(cfg.model.overrides), **pc.model_overrides}
     pretrain(pc, pairs, run)
     return model
 

@@ -3,7 +3,7 @@
     python recipes/pretrain_goal_image.py                                   # embedded CPU default
     python recipes/pretrain_goal_image.py out=runs/pt data.pairs=PAIRS pretrain_preset=b16
     torchrun --nproc_per_node=2 recipes/pretrain_goal_image.py out=runs/ddp  # DDP (gloo on CPU)
-    python recipes/pretrain_goal_image.py ablation.fusion=false              # paper Fig. 6 ablations
+    python recipes/pretrain_goal_image.py pretrain.fusion=false              # paper Fig. 6 ablations
     python recipes/pretrain_goal_image.py generate_only=true data.generate.executor=ray data.generate.ray.address=auto
 
 With ``data.pairs=null`` (default) the recipe first rolls out oracle demonstrations of the tabletop /
@@ -24,26 +24,16 @@ from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.executors import Executor
 from lavaman_rl.data.pairs import PairDataset
 from lavaman_rl.core.metrics_log import make_logger
+from lavaman_rl.train.configs import register_configs
 from lavaman_rl.train.pretrain import PretrainConfig, init_distributed, pretrain
 from lavaman_rl.train.sim_pairs import generate_sim_pairs
 
+register_configs()  # pretrain/base: the schema of the `pretrain` node
+
 
 def pretrain_config(cfg: DictConfig) -> PretrainConfig:
-    """Map the recipe's YAML onto :class:`PretrainConfig`."""
-    t, a, m, d = cfg.train, cfg.ablation, cfg.model, cfg.data
-    return PretrainConfig(
-        preset=m.preset, text_encoder=m.text_encoder, image_size=tuple(m.image_size),
-        model_overrides=OmegaConf.to_container(m.overrides, resolve=True) or {},
-        mask_ratio=a.mask_ratio, fusion=a.fusion, asymmetric_mask=a.asymmetric_mask,
-        start_mask_ratio=a.start_mask_ratio, language=a.get("language", True),
-        batch_size=t.batch_size, base_lr=t.base_lr, min_lr=t.min_lr, weight_decay=t.weight_decay,
-        betas=tuple(t.betas), warmup_steps=t.warmup_steps, total_steps=t.total_steps, grad_clip=t.grad_clip,
-        amp=t.amp, seed=t.seed, val_fraction=d.val_fraction,
-        source_weights=OmegaConf.to_container(d.source_weights, resolve=True) if d.source_weights else None,
-        num_workers=d.num_workers, resized_copy=d.get("resized_copy", False), log_every=t.log_every, eval_every=t.eval_every, viz_every=t.viz_every,
-        ckpt_every=t.ckpt_every, keep_checkpoints=t.keep_checkpoints, stop_after=t.stop_after,
-        eval_batches=t.eval_batches, threads=t.threads,
-    )
+    """The recipe's ``pretrain`` node (schema ``pretrain/base``) as a :class:`PretrainConfig`."""
+    return OmegaConf.to_object(cfg.pretrain)
 
 
 def simulator_pairs(cfg: DictConfig, out: Path) -> dict[str, Path]:

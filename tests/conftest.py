@@ -1,7 +1,11 @@
-"""Shared fixtures."""
+"""Shared fixtures; the recipes' config schemas registered for tests that compose recipe configs."""
 
 import pytest
 import torch
+
+from lavaman_rl.train.configs import register_configs
+
+register_configs()
 
 
 @pytest.fixture(scope="module")

@@ -62,7 +62,7 @@ def _write_pairs(root: Path, n: int, seed: int, size=(160, 80)) -> None:
 def test_fig6_variants_each_change_exactly_their_switch_of_the_pretraining_recipe(tmp_path):
     base = _compose("pretrain_goal_image")
     recipe = _module("pretrain_goal_image_recipe", RECIPES / "pretrain_goal_image.py")
-    variants = fig6_variants([0.5, 0.75, 0.9, 0.95], float(base.ablation.mask_ratio))
+    variants = fig6_variants([0.5, 0.75, 0.9, 0.95], float(base.pretrain.mask_ratio))
     assert [v.name for v in variants] == [BASE, "no_fusion", "no_oopp", "symmetric_mask",
                                            "mask_0.5", "mask_0.75", "mask_0.9"]
     assert {v.name for v in variants if "strategy" in v.axes} == {BASE, "no_fusion", "no_oopp", "symmetric_mask"}
@@ -73,12 +73,12 @@ def test_fig6_variants_each_change_exactly_their_switch_of_the_pretraining_recip
     base_cfg = variant_config(base, variants[0], sources, out)
     assert config_diff(base, base_cfg) == {"out": (base.out, str(out))}
     want = {
-        "no_fusion": {"ablation.fusion": (True, False)},
-        "no_oopp": {"data.source_weights.tabletop": (None, 120), "data.source_weights.oopp": (None, 0)},
-        "symmetric_mask": {"ablation.asymmetric_mask": (True, False)},
-        "mask_0.5": {"ablation.mask_ratio": (0.95, 0.5)},
-        "mask_0.75": {"ablation.mask_ratio": (0.95, 0.75)},
-        "mask_0.9": {"ablation.mask_ratio": (0.95, 0.9)},
+        "no_fusion": {"pretrain.fusion": (True, False)},
+        "no_oopp": {"pretrain.source_weights.tabletop": (None, 120), "pretrain.source_weights.oopp": (None, 0)},
+        "symmetric_mask": {"pretrain.asymmetric_mask": (True, False)},
+        "mask_0.5": {"pretrain.mask_ratio": (0.95, 0.5)},
+        "mask_0.75": {"pretrain.mask_ratio": (0.95, 0.75)},
+        "mask_0.9": {"pretrain.mask_ratio": (0.95, 0.9)},
     }
     base_p = recipe.pretrain_config(base_cfg)
     for v in variants[1:]:
@@ -95,7 +95,7 @@ def test_no_oopp_variant_never_draws_an_oopp_pair(tmp_path):
     _write_pairs(tmp_path / "pairs", 12, 0, size=(16, 16))
     ds = PairDataset(tmp_path / "pairs")
     (no_oopp,) = select_variants(fig6_variants(), ["no_oopp"])
-    weights = switches(no_oopp, ds.summary())["data.source_weights"]
+    weights = switches(no_oopp, ds.summary())["pretrain.source_weights"]
     labels = ds.source_labels()
     drawn = [labels[i] for i in MixtureSampler(ds, weights, num_samples=400, seed=3)]
     assert set(drawn) == {"tabletop"}
@@ -113,8 +113,8 @@ def test_bad_variant_inputs_are_named():
         select_variants(variants, ["base", "no_fuson"])
     with pytest.raises(ValueError, match="mask_ratios.*\\[1.5\\]"):
         fig6_variants([0.5, 1.5])
-    with pytest.raises(KeyError, match="ablation.fuson"):
-        variant_config(_compose("pretrain_goal_image"), Variant("typo", "typo", ("strategy",), {"ablation.fuson": False}),
+    with pytest.raises(KeyError, match="pretrain.fuson"):
+        variant_config(_compose("pretrain_goal_image"), Variant("typo", "typo", ("strategy",), {"pretrain.fuson": False}),
                        None, "/tmp/x")
 
 
@@ -174,7 +174,7 @@ def _synthetic(finetune: bool = True):
     results = {}
     for k, v in enumerate(variants):
         p, gain = SYNTHETIC[v.name]
-        r = _result(v, p, gain, v.set.get("ablation.mask_ratio", 0.95), TASKS, seed=k)
+        r = _result(v, p, gain, v.set.get("pretrain.mask_ratio", 0.95), TASKS, seed=k)
         if not finetune:
             r["finetune"] = None
         results[v.name] = r
@@ -292,7 +292,7 @@ def test_local_multirun_gives_each_job_its_own_out(tmp_path):
     assert sorted(plans) == ["0", "1"]
     assert [v["name"] for v in plans["0"]["variants"]] == [BASE]
     assert [v["name"] for v in plans["1"]["variants"]] == ["no_fusion"]
-    assert plans["1"]["variants"][0]["differs_from_base"] == {"ablation.fusion": [True, False]}
+    assert plans["1"]["variants"][0]["differs_from_base"] == {"pretrain.fusion": [True, False]}
     assert not (tmp_path / "multirun").exists()  # nothing under the working directory
 
 
@@ -306,11 +306,11 @@ def test_two_variants_end_to_end_sweep_aggregate_and_resume(tmp_path):
     out = tmp_path / "abl"
     common = [
         f"out={out}", "threads=1", "variants=[base,no_oopp]",
-        'pretrain.overrides=["data.pairs={}","data.heldout={}","train.total_steps=2","train.batch_size=4",'
-        '"train.warmup_steps=1","train.eval_every=2","train.viz_every=2","train.ckpt_every=2","train.log_every=1",'
-        '"train.eval_batches=1"]'.format(tmp_path / "pairs", tmp_path / "heldout"),
+        'pretrain.overrides=["data.pairs={}","data.heldout={}","pretrain.steps=2","pretrain.batch_size=4",'
+        '"pretrain.warmup_steps=1","pretrain.eval_every=2","pretrain.viz_every=2","pretrain.save_every=2","pretrain.log_every=1",'
+        '"pretrain.eval_batches=1"]'.format(tmp_path / "pairs", tmp_path / "heldout"),
         "pretext.batch_size=4", "pretext.batches=1", "finetune.n_demos=1", "finetune.steps=2", "finetune.save_every=1",
-        "finetune.n_val=1", "finetune.n_test=2", "finetune.train.batch_size=2", "finetune.train.warmup=1",
+        "finetune.n_val=1", "finetune.n_test=2", "finetune.pretrain.batch_size=2", "finetune.train.warmup_steps=1",
     ]
     run = lambda *a: subprocess.run([sys.executable, str(RECIPES / "ablations.py"), *a, *common], check=True,  # noqa: E731
                                     capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=1800)
@@ -318,7 +318,7 @@ def test_two_variants_end_to_end_sweep_aggregate_and_resume(tmp_path):
     run("-m", "variant=base,no_oopp")
     assert not (out / "results.json").exists()  # a single-variant job writes only its own variant
     results = {n: json.loads((out / "variants" / n / "result.json").read_text()) for n in (BASE, "no_oopp")}
-    assert results["no_oopp"]["switches"] == {"data.source_weights": {OOPP_SOURCE: 0, "tabletop": 8}}
+    assert results["no_oopp"]["switches"] == {"pretrain.source_weights": {OOPP_SOURCE: 0, "tabletop": 8}}
     recorded = json.loads((out / "variants" / "no_oopp" / "pretrain" / "run.json").read_text())["config"]
     assert recorded["source_weights"] == {OOPP_SOURCE: 0, "tabletop": 8}
     assert json.loads((out / "variants" / BASE / "pretrain" / "run.json").read_text())["config"]["source_weights"] is None

@@ -178,7 +178,7 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
     # a "pretraining checkpoint" in the save_lavaman format, as the pretraining recipe writes it
     # (patch 8 on 160x80 maps, as the main job pretrains; the backbone then sees the half-size image)
     save_lavaman(make_lavaman("tiny", image_size=(160, 80), patch_size=8), tmp_path / "pretrained")
-    cfg = FinetuneConfig(steps=2, batch_size=2, save_every=1, log_every=1, warmup=1)
+    cfg = FinetuneConfig(steps=2, batch_size=2, save_every=1, log_every=1, warmup_steps=1)
     res = finetune_and_evaluate("lavaman", ["put-block-in-bowl"], [store], tmp_path / "run", cfg,
                                 init=str(tmp_path / "pretrained"), n_val=1, n_test=1, rrd_path=tmp_path / "eval.rrd",
                                 progress=False)

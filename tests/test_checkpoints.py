@@ -25,7 +25,7 @@ def _finetune(demos, out, steps=4):
 
     torch.manual_seed(0)
     model = build_model(None, "tiny", image_size=(160, 80))
-    cfg = FinetuneConfig(steps=steps, batch_size=2, save_every=2, log_every=1, warmup=1, bf16=False)
+    cfg = FinetuneConfig(steps=steps, batch_size=2, save_every=2, log_every=1, warmup_steps=1, amp="fp32")
     finetune(model, demos, cfg, out, progress=False)
     return {k: v.clone() for k, v in model.state_dict().items()}, [r["loss"] for r in read_metrics(out)]
 

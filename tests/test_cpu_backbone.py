@@ -42,7 +42,7 @@ def test_default_finetune_config_fine_tunes_the_default_pretraining_output(tmp_p
     with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base=None):
         pre_cfg = compose("pretrain_goal_image")
         ft_cfg = compose("finetune_tabletop", overrides=["train.steps=3", "train.batch_size=2", "train.save_every=3",
-                                                          "train.log_every=1", "train.warmup=1"])
+                                                          "train.log_every=1", "train.warmup_steps=1"])
     p = _recipe("pretrain_goal_image").pretrain_config(pre_cfg)
     assert (p.preset, p.image_size, p.model_overrides) == ("tiny", (160, 80), {"goal_residual": True})
     m = ft_cfg.model

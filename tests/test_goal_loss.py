@@ -56,7 +56,7 @@ def test_goal_loss_trains_the_goal_prediction(demos, tmp_path):
     from lavaman_rl.train.affordance import FinetuneConfig, finetune
 
     fixed = demos.batch(list(range(len(demos))), goal=True)
-    cfg = dict(steps=15, batch_size=2, lr=1e-3, backbone_lr=1e-3, warmup=1, augment=False, bf16=False,
+    cfg = dict(steps=15, batch_size=2, lr=1e-3, backbone_lr=1e-3, warmup_steps=1, augment=False, amp="fp32",
                save_every=15, log_every=5)
     with_aux, without = _model(), _model()
     start = _goal_loss(with_aux, fixed)
@@ -79,7 +79,7 @@ def test_freeze_goal_keeps_the_decoder_and_goal_head(demos, tmp_path):
     frozen = {k: v.clone() for k, v in [*model.backbone.decoder.state_dict().items(),
                                         *model.backbone.head.state_dict().items()]}
     encoder = {k: v.clone() for k, v in model.backbone.encoder.state_dict().items()}
-    finetune(model, demos, FinetuneConfig(steps=3, batch_size=2, warmup=1, save_every=3, bf16=False, freeze_goal=True),
+    finetune(model, demos, FinetuneConfig(steps=3, batch_size=2, warmup_steps=1, save_every=3, amp="fp32", freeze_goal=True),
              tmp_path / "run", progress=False)
     after = dict([*model.backbone.decoder.state_dict().items(), *model.backbone.head.state_dict().items()])
     assert all(torch.equal(after[k], v) for k, v in frozen.items())

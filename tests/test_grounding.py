@@ -118,7 +118,7 @@ def test_short_training_learns_to_ground(tmp_path, fusion_block):
     model = make_lavaman("tiny", image_size=(48, 64), patch_size=8, fusion_block=fusion_block)
     train = OCIDRefDataset(tmp_path, "train", image_size=(48, 64))
     val = OCIDRefDataset(tmp_path, "val", image_size=(48, 64))
-    cfg = GroundingConfig(steps=250, batch=32, lr=2e-3, log_every=10)
+    cfg = GroundingConfig(steps=250, batch_size=32, lr=2e-3, log_every=10)
     backbone, head = train_grounding(model, train, cfg, tmp_path / "run")
     rows = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["loss"] < 0.6 * rows[0]["loss"]

@@ -37,8 +37,8 @@ def write_bar_pairs(root, n=24, size=32, seed=0):
 
 
 def small_cfg(**kw):
-    base = dict(image_size=(32, 32), batch_size=4, total_steps=6, warmup_steps=2, base_lr=1e-3, log_every=1,
-                eval_every=3, viz_every=3, ckpt_every=3, amp="fp32", final_eval=False, eval_batches=1, threads=1)
+    base = dict(image_size=(32, 32), batch_size=4, steps=6, warmup_steps=2, base_lr=1e-3, log_every=1,
+                eval_every=3, viz_every=3, save_every=3, amp="fp32", final_eval=False, eval_batches=1, threads=1)
     base.update(kw)
     return PretrainConfig(**base)
 
@@ -124,7 +124,7 @@ def test_pretext_schema_and_cli(pairs, full_run, tmp_path):
 
 def test_bf16_and_fp32_losses_agree(pairs, full_run, tmp_path):
     run, _ = full_run
-    pretrain(small_cfg(amp="bf16", total_steps=4), pairs, tmp_path / "bf16")
+    pretrain(small_cfg(amp="bf16", steps=4), pairs, tmp_path / "bf16")
     a, b = losses(run), losses(tmp_path / "bf16")
     for k in range(1, 5):
         assert b[k] == pytest.approx(a[k], rel=0.03), (k, a[k], b[k])
@@ -140,7 +140,7 @@ def _ddp_worker(rank, world, port, pairs, out):
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank))
     torch.set_num_threads(1)
-    pretrain(small_cfg(batch_size=2, total_steps=3, ckpt_every=3, device="cpu"), pairs, out)
+    pretrain(small_cfg(batch_size=2, steps=3, save_every=3, device="cpu"), pairs, out)
 
 
 def test_ddp_two_processes(pairs, tmp_path):
@@ -183,9 +183,9 @@ def test_recipe_config_maps_to_pretrain_config():
     spec.loader.exec_module(recipe)
     cdir = str(rdir / "config")
     with initialize_config_dir(config_dir=cdir, version_base=None):
-        cfg = compose("pretrain_goal_image", overrides=["ablation.fusion=false", "ablation.asymmetric_mask=false"])
+        cfg = compose("pretrain_goal_image", overrides=["pretrain.fusion=false", "pretrain.asymmetric_mask=false"])
         ref = compose("pretrain_goal_image", overrides=["pretrain_preset=ref"])
     p = recipe.pretrain_config(cfg)
-    assert p.preset == "tiny" and p.image_size == (160, 80) and p.model_overrides == {"goal_residual": True} and p.total_steps == 3000
+    assert p.preset == "tiny" and p.image_size == (160, 80) and p.model_overrides == {"goal_residual": True} and p.steps == 3000
     assert not p.fusion and not p.asymmetric_mask and p.mask_ratio == 0.95 and p.betas == (0.9, 0.95)
     assert recipe.pretrain_config(ref).preset == "ref" and recipe.pretrain_config(ref).image_size == (224, 224)

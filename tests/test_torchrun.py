@@ -44,10 +44,10 @@ def write_pairs(root: Path, n: int = 32, size: int = 32) -> None:
 
 def recipe_cmd(pairs: Path, out: Path, *extra: str) -> list[str]:
     return [str(TORCHRUN), "--standalone", "--nproc_per_node=2", str(REPO / "recipes" / "pretrain_goal_image.py"),
-            f"out={out}", f"data.pairs={pairs}", "data.val_fraction=0.2", "model.preset=tiny", "model.image_size=[32,32]",
-            "train.batch_size=2", f"train.total_steps={STEPS}", "train.warmup_steps=2", "train.base_lr=0.128",
-            "train.log_every=1", "train.eval_every=20", "train.viz_every=40", f"train.ckpt_every={CKPT_EVERY}",
-            "train.keep_checkpoints=2", "train.amp=fp32", "train.eval_batches=1", "train.threads=1", *extra]
+            f"out={out}", f"data.pairs={pairs}", "pretrain.val_fraction=0.2", "pretrain.preset=tiny", "pretrain.image_size=[32,32]",
+            "pretrain.batch_size=2", f"pretrain.steps={STEPS}", "pretrain.warmup_steps=2", "pretrain.base_lr=0.128",
+            "pretrain.log_every=1", "pretrain.eval_every=20", "pretrain.viz_every=40", f"pretrain.save_every={CKPT_EVERY}",
+            "pretrain.keep_last=2", "pretrain.amp=fp32", "pretrain.eval_batches=1", "pretrain.threads=1", *extra]
 
 
 def env() -> dict:
@@ -134,7 +134,7 @@ def test_ranks_resume_from_the_newest_step_they_all_have(pairs, full_run, tmp_pa
     """Killed while rank 0 was still evaluating: rank 1 saved step 8, rank 0 only step 4. Both resume
     from step 4 (each from its own ``latest`` would put the ranks 4 steps apart)."""
     out = tmp_path / "uneven"
-    finish(launch(pairs, out, "train.stop_after=8"), out)
+    finish(launch(pairs, out, "pretrain.stop_after=8"), out)
     ck = out / "checkpoints"
     shutil.rmtree(ck / "step_00000008")
     (ck / "latest").write_text("step_00000004\n")

@@ -7,12 +7,12 @@ with the same steps and seed (:func:`lavaman_rl.studies.data_efficiency.run_cell
 
 Axes (one panel each in the plot, one table each in ``table.md``):
 
-- ``strategy`` (paper Fig. 6a): ``base`` (every component), ``no_fusion`` (``ablation.fusion=false``:
+- ``strategy`` (paper Fig. 6a): ``base`` (every component), ``no_fusion`` (``pretrain.fusion=false``:
   no fusion blocks, the text reaches the decoder only as cross-attention memory), ``no_oopp`` (the
-  pairs of source ``oopp`` dropped: ``data.source_weights`` gives them weight 0 and every other source
+  pairs of source ``oopp`` dropped: ``pretrain.source_weights`` gives them weight 0 and every other source
   its pair count, so the remaining pairs are drawn as in the base), ``symmetric_mask``
-  (``ablation.asymmetric_mask=false``: the start image is masked too, at ``ablation.start_mask_ratio``);
-- ``mask_ratio`` (paper Fig. 6b): ``mask_<r>`` (``ablation.mask_ratio=r``); the base's own ratio is the
+  (``pretrain.asymmetric_mask=false``: the start image is masked too, at ``pretrain.start_mask_ratio``);
+- ``mask_ratio`` (paper Fig. 6b): ``mask_<r>`` (``pretrain.mask_ratio=r``); the base's own ratio is the
   base itself, which sits on both panels.
 
 Scores per variant:
@@ -71,7 +71,7 @@ AXES = {
 }
 RANK_PRETEXT = "changed_gain_vs_copy_start"  # higher is better
 # PretrainConfig fields that change neither the data, the model nor the optimisation
-_BOOKKEEPING = {"log_every", "eval_every", "viz_every", "ckpt_every", "keep_checkpoints", "stop_after",
+_BOOKKEEPING = {"log_every", "eval_every", "viz_every", "save_every", "keep_last", "stop_after",
                 "eval_batches", "threads", "num_workers", "device", "final_eval"}
 
 
@@ -83,8 +83,8 @@ class Variant:
         name: directory and Hydra name (``base``, ``no_fusion``, ``mask_0.5``, ...).
         label: row label in the paper's wording.
         axes: the panels it appears on (``AXES`` keys).
-        set: pretraining-config switches, dotted key → value (e.g. ``{"ablation.fusion": False}``).
-        drop_sources: pair sources left out of training (their ``data.source_weights`` entry is 0).
+        set: pretraining-config switches, dotted key → value (e.g. ``{"pretrain.fusion": False}``).
+        drop_sources: pair sources left out of training (their ``pretrain.source_weights`` entry is 0).
     """
 
     name: str
@@ -109,11 +109,11 @@ def fig6_variants(mask_ratios=(0.5, 0.75, 0.9, 0.95), base_mask_ratio: float = 0
         raise ValueError(f"mask_ratios: repeated values in {ratios}")
     out = [
         Variant(BASE, "LaVA-Man (every component)", ("strategy", "mask_ratio")),
-        Variant("no_fusion", "w/o fusion module", ("strategy",), {"ablation.fusion": False}),
+        Variant("no_fusion", "w/o fusion module", ("strategy",), {"pretrain.fusion": False}),
         Variant("no_oopp", "w/o OOPP data", ("strategy",), drop_sources=(OOPP_SOURCE,)),
-        Variant("symmetric_mask", "w/o asym. mask", ("strategy",), {"ablation.asymmetric_mask": False}),
+        Variant("symmetric_mask", "w/o asym. mask", ("strategy",), {"pretrain.asymmetric_mask": False}),
     ]
-    out += [Variant(_ratio_name(r), f"mask ratio {r:g}", ("mask_ratio",), {"ablation.mask_ratio": r})
+    out += [Variant(_ratio_name(r), f"mask ratio {r:g}", ("mask_ratio",), {"pretrain.mask_ratio": r})
             for r in sorted(ratios) if not math.isclose(r, float(base_mask_ratio))]
     return out
 
@@ -133,7 +133,7 @@ def select_variants(variants: list[Variant], names) -> list[Variant]:
 
 def switches(v: Variant, sources: dict[str, int] | None) -> dict[str, Any]:
     """The dotted-key settings ``v`` changes in the base pretraining config. ``drop_sources`` becomes
-    ``data.source_weights``: 0 for a dropped source, its pair count for every other one of
+    ``pretrain.source_weights``: 0 for a dropped source, its pair count for every other one of
     ``sources`` ({source: pairs}, the training pair set's ``PairDataset.summary()``)."""
     out = dict(v.set)
     if v.drop_sources:
@@ -146,7 +146,7 @@ def switches(v: Variant, sources: dict[str, int] | None) -> dict[str, Any]:
         if all(s in v.drop_sources for s in sources):
             raise ValueError(f"variant {v.name}: dropping {list(v.drop_sources)} leaves no training pairs "
                              f"(sources {sorted(sources)})")
-        out["data.source_weights"] = {s: (0 if s in v.drop_sources else int(n)) for s, n in sorted(sources.items())}
+        out["pretrain.source_weights"] = {s: (0 if s in v.drop_sources else int(n)) for s, n in sorted(sources.items())}
     return out
 
 

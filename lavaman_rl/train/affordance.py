@@ -35,6 +35,7 @@ from tqdm import tqdm
 from lavaman_rl import keys
 from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint
 from lavaman_rl.core.metrics_log import MetricsLog
+from lavaman_rl.core.precision import autocast_dtype
 from lavaman_rl.core.sampling import uniform_buffer
 from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.demos import DemoStore, episode_instructions
@@ -65,20 +66,21 @@ __all__ = [
 
 @dataclass
 class FinetuneConfig:
-    """Fine-tuning settings (defaults sized for 2 CPU cores and the ``tiny`` preset)."""
+    """Fine-tuning settings (defaults sized for 2 CPU cores and the ``tiny`` preset); the ``train`` node
+    of the fine-tuning recipes' configs (ConfigStore ``finetune/base``, :mod:`lavaman_rl.train.configs`)."""
 
     steps: int = 1000
     batch_size: int = 8
     lr: float = 5e-4  # head
     backbone_lr: float = 1e-4  # pretrained (or scratch) transformer
     weight_decay: float = 1e-4
-    warmup: int = 50
+    warmup_steps: int = 50
     grad_clip: float = 1.0
     augment: bool = True
     max_angle: float = math.pi
     max_shift: float = 0.1
     freeze_backbone: bool = False
-    bf16: bool = True  # autocast on CPU (AVX512-BF16 machines: ~2× faster)
+    amp: str = "bf16"  # "bf16" | "fp32" | "auto" (bf16 where the CPU has AVX512-BF16 / AMX: ~2× faster)
     save_every: int = 250
     keep_last: int = 0  # 0: keep every saved checkpoint (CLIPort protocol picks one on val seeds)
     log_every: int = 10
@@ -90,6 +92,8 @@ class FinetuneConfig:
     def __post_init__(self):
         if self.place_head not in PLACE_HEADS:
             raise ValueError(f"place_head: expected one of {PLACE_HEADS}, got {self.place_head!r}")
+        if self.amp not in ("auto", "bf16", "fp32"):
+            raise ValueError(f"amp: expected 'auto', 'bf16' or 'fp32', got {self.amp!r}")
         if self.goal_loss < 0:
             raise ValueError(f"goal_loss: expected a weight >= 0, got {self.goal_loss}")
 
@@ -282,7 +286,8 @@ def finetune(
         model.backbone.head.requires_grad_(False)
     opt = _optimizer(model, cfg)
     params = [p for g in opt.param_groups for p in g["params"]]
-    lr_factor = warmup_cosine(cfg.warmup, cfg.steps, 0.1)
+    lr_factor = warmup_cosine(cfg.warmup_steps, cfg.steps, 0.1)
+    amp_dtype = autocast_dtype(cfg.amp, torch.device("cpu"))
     step = 0
     ckpts = list_checkpoints(out / "checkpoints") if resume else []
     if ckpts:
@@ -307,7 +312,7 @@ def finetune(
             if cfg.augment:
                 augment_demo_batch(td, cfg.max_angle, cfg.max_shift, gen)
             td.set(keys.AFFORD_PICK_PIX, td.get(keys.LABEL_PICK))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            with torch.autocast("cpu", dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
                 model(td)
                 l_goal = goal_image_loss(model, td).float() if with_goal else None
             l_pick, l_place = affordance_loss(td)

@@ -28,7 +28,7 @@ from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head, save_bo
 @dataclass
 class GroundingConfig:
     steps: int = 600
-    batch: int = 32
+    batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 1e-4
     giou_weight: float = 1.0
@@ -64,10 +64,10 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
         log = MetricsLog(out / "metrics.jsonl")
     gen = torch.Generator().manual_seed(cfg.seed)
     if cfg.freeze_backbone:  # the cached features themselves; else the examples' indices
-        batches = uniform_buffer(feats, cfg.batch, gen)
+        batches = uniform_buffer(feats, cfg.batch_size, gen)
     else:
         batches = uniform_buffer(TensorDict({"example": torch.arange(len(train_set))}, batch_size=[len(train_set)]),
-                                 cfg.batch, gen)
+                                 cfg.batch_size, gen)
     bar = tqdm(range(cfg.steps), desc="grounding head", leave=False)
     for step in bar:
         if cfg.freeze_backbone:

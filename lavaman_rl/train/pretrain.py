@@ -7,7 +7,7 @@ from the start image and the instruction, on a :class:`~lavaman_rl.data.pairs.Pa
   ``lr = base_lr × global_batch / 256``, linear warmup then cosine decay, optional grad clipping;
 - bf16 autocast (CUDA, and CPUs with AVX512-BF16) or fp32;
 - DDP when launched by ``torchrun`` (gloo on CPU, NCCL on GPU), a distributed sampler, rank-0 logging;
-- checkpoints every ``ckpt_every`` steps (weights + optimiser/scheduler/step/RNG); a run restarted in
+- checkpoints every ``save_every`` steps (weights + optimiser/scheduler/step/RNG); a run restarted in
   the same ``out_dir`` resumes and reproduces the uninterrupted run's losses (the data order is a
   function of (seed, epoch) and the position in the epoch is restored);
 - ``metrics.jsonl``, tqdm, a Rerun recording (viewer 0.23.x, layout
@@ -56,7 +56,8 @@ from lavaman_rl.core.checkpoint import (
 
 @dataclass
 class PretrainConfig:
-    """All knobs of a pretraining run (the Hydra recipe maps its YAML onto this)."""
+    """All knobs of a pretraining run: the ``pretrain`` node of the recipes' configs (registered in
+    Hydra's ConfigStore as ``pretrain/base``, :mod:`lavaman_rl.train.configs`)."""
 
     preset: str = "tiny"
     text_encoder: str = "minilm"
@@ -75,7 +76,7 @@ class PretrainConfig:
     weight_decay: float = 0.05
     betas: tuple[float, float] = (0.9, 0.95)
     warmup_steps: int = 50
-    total_steps: int = 1000
+    steps: int = 1000
     grad_clip: float = 0.0  # <= 0: off
     amp: str = "auto"  # "auto" | "bf16" | "fp32"
     seed: int = 0
@@ -89,8 +90,8 @@ class PretrainConfig:
     log_every: int = 10
     eval_every: int = 100  # held-out loss
     viz_every: int = 100  # Rerun images
-    ckpt_every: int = 100
-    keep_checkpoints: int = 2
+    save_every: int = 100
+    keep_last: int = 2  # checkpoints kept (>= 2 under DDP: ranks resume from the newest one they all have)
     stop_after: int | None = None  # end this invocation after this step (the run stays resumable)
     final_eval: bool = True
     eval_batches: int = 8
@@ -102,8 +103,8 @@ class PretrainConfig:
         self.betas = tuple(float(b) for b in self.betas)
         if self.amp not in ("auto", "bf16", "fp32"):
             raise ValueError(f"amp must be 'auto', 'bf16' or 'fp32', got {self.amp!r}")
-        if self.total_steps < 1 or self.batch_size < 1:
-            raise ValueError("total_steps and batch_size must be >= 1")
+        if self.steps < 1 or self.batch_size < 1:
+            raise ValueError("steps and batch_size must be >= 1")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,7 +185,7 @@ def _common_checkpoint(ckpt_dir: Path, latest: Path | None, d: DistInfo) -> Path
     checkpoints without waiting for each other (rank 0 evaluates first), so a run killed at a
     checkpoint step can leave one rank a checkpoint ahead; resuming each from its own ``latest``
     would put the ranks at different steps. The earlier checkpoint is still there while
-    ``keep_checkpoints >= 2``."""
+    ``keep_last >= 2``."""
     mine = checkpoint_step(latest) if latest is not None else 0
     t = torch.tensor([mine], dtype=torch.int64, device=d.device)
     dist.all_reduce(t, op=dist.ReduceOp.MIN)
@@ -197,7 +198,7 @@ def _common_checkpoint(ckpt_dir: Path, latest: Path | None, d: DistInfo) -> Path
         return checkpoint_at(ckpt_dir, common)
     except FileNotFoundError as err:
         raise FileNotFoundError(f"rank {d.rank}: resuming with the other ranks needs step {common}, the newest "
-                                f"step all ranks have ({err}; keep_checkpoints >= 2 keeps it)") from err
+                                f"step all ranks have ({err}; keep_last >= 2 keeps it)") from err
 
 
 def _all_mean(x: torch.Tensor, d: DistInfo) -> float:
@@ -298,7 +299,7 @@ def make_optimizer(cfg: PretrainConfig, model, d: DistInfo):
     ``(optimizer, scheduler, lr)``."""
     lr = cfg.base_lr * cfg.batch_size * d.world / 256
     opt = torch.optim.AdamW(param_groups(model, cfg.weight_decay), lr=lr, betas=cfg.betas)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(cfg.warmup_steps, cfg.total_steps, cfg.min_lr / lr if lr else 0.0))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(cfg.warmup_steps, cfg.steps, cfg.min_lr / lr if lr else 0.0))
     return opt, sched, lr
 
 
@@ -396,7 +397,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                        find_unused_parameters=True)
 
     global_batch = cfg.batch_size * d.world
-    stop = min(cfg.total_steps, cfg.stop_after if cfg.stop_after is not None else cfg.total_steps)
+    stop = min(cfg.steps, cfg.stop_after if cfg.stop_after is not None else cfg.steps)
     if d.main:
         metrics_f = MetricsLog(out / "metrics.jsonl", resume_step=step, logger=logger)
     bar = tqdm(total=stop, initial=step, desc="pretrain", disable=not d.main, dynamic_ncols=True)
@@ -442,16 +443,16 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
                     rr_log.scalar("heldout/changed_mse/copy_start", vl["heldout_changed_copy_start"])
             if d.main and (step % cfg.viz_every == 0 or step == stop or step == 1):
                 _log_images(rr_log, model, viz_batch, step, d.device, amp_dtype)
-            if step % cfg.ckpt_every == 0 or step == stop:
+            if step % cfg.save_every == 0 or step == stop:
                 save_checkpoint(ckpt_dir, step, model, opt, sched, gens, extra={"loss": last_loss},
-                                keep=cfg.keep_checkpoints)
+                                keep=cfg.keep_last)
             if step >= stop:
                 break
     bar.close()
     if metrics_f is not None:
         metrics_f.close()
 
-    summary: dict = {"step": step, "total_steps": cfg.total_steps, "finished": step >= cfg.total_steps,
+    summary: dict = {"step": step, "total_steps": cfg.steps, "finished": step >= cfg.steps,
                      "last_loss": last_loss, "world_size": d.world,
                      "amp": str(amp_dtype).replace("torch.", "") if amp_dtype else "fp32"}
     if d.main:

@@ -4,10 +4,13 @@
 #   python recipes/ablations.py -m variant=base,no_fusion,no_oopp,symmetric_mask,mask_0.5,mask_0.75,mask_0.9
 #   python recipes/ablations.py -m hydra/launcher=slurm hydra.launcher.partition=gpu variant=base,no_fusion
 #   python recipes/ablations.py aggregate_only=true               # results.json, table.md, ablations.png
+defaults:
+  - finetune@finetune.train: base  # the schema of `finetune.train` (FinetuneConfig, lavaman_rl.train.configs)
+  - _self_
 out: runs/ablations             # shared by every variant: data/, demos/, variants/<name>/, finetune/, outputs
 variant: null                   # one variant name: run only it and skip the outputs (a sweep's job)
 variants: null                  # the variants of the study (null: every one below), e.g. [base,no_fusion]
-mask_ratios: [0.5, 0.75, 0.9, 0.95]  # paper Fig. 6b; the base's ratio (ablation.mask_ratio) is the base itself
+mask_ratios: [0.5, 0.75, 0.9, 0.95]  # paper Fig. 6b; the base's ratio (pretrain.mask_ratio) is the base itself
 aggregate_only: false           # no training: the outputs from the finished variants
 data_only: false                # build the shared pair set and demonstrations, then stop (before a sweep)
 dry_run: false                  # write out/plan.json (variants, their switches, config differences) and stop
@@ -15,7 +18,7 @@ threads: null                   # torch threads for fine-tuning (null: torch's d
 
 pretrain:                       # every variant = the pretraining recipe's config + these overrides + its switch
   config: pretrain_goal_image   # recipes/config/pretrain_goal_image.yaml
-  overrides: []                 # Hydra overrides, quoted: '["train.total_steps=1000","pretrain_preset=b16"]'
+  overrides: []                 # Hydra overrides, quoted: '["pretrain.steps=1000","pretrain_preset=b16"]'
 
 pretext:                        # held-out pairs, the same goal mask for every variant, the start image whole
   mask_ratio: 0.95
@@ -37,7 +40,7 @@ finetune:                       # the same demos budget, steps, seed and episode
     batch_size: 8
     lr: 5.0e-4
     backbone_lr: 1.0e-4
-    warmup: 30
+    warmup_steps: 30
     seed: 0
     place_head: expanded
 

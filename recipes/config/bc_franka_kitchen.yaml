@@ -4,6 +4,10 @@
 #   python recipes/bc_franka_kitchen.py demos.per_task=25 views='[left_cap,right_cap]' seeds='[0,1,2]' \
 #       bc.steps=20000 eval.episodes=50 pretrain.steps=2000           # full protocol
 # Re-running with the same `out` reuses the demos, the pretraining run and every finished BC run.
+defaults:
+  - pretrain@pretrain: base    # schemas (lavaman_rl.train.configs): PretrainConfig, BCConfig
+  - bc@bc: base
+  - _self_
 out: runs/bc_franka_kitchen
 tasks: [turn_knob, open_door, flip_switch, open_microwave, slide_door]
 views: [left_cap]            # full protocol: [left_cap, right_cap]
@@ -29,18 +33,26 @@ demos:
     max_retries: 3
     cpus_per_task: 1
 
-pretrain:                    # quick `tiny` goal-image pretraining on kitchen (start, goal, instruction) pairs
+starts_per_demo: 4           # kitchen pretraining pairs: start frames per demo (first frame + evenly spaced ones); goal = last frame
+
+pretrain:                    # quick `tiny` goal-image pretraining on kitchen (start, goal, instruction) pairs (PretrainConfig)
   preset: tiny
   text_encoder: minilm
+  image_size: [224, 224]
   steps: 400                 # ~0.3 s of CPU per step for `tiny` at 224 x 224, batch 8
   model_overrides:           # LavaManConfig fields; the residual goal head starts from copying the start
     goal_residual: true      # image (see docs/model.md), the CPU pretraining default
   batch_size: 8
   base_lr: 1.5e-3
-  starts_per_demo: 4         # start frames per demo (first frame + evenly spaced ones); goal = last frame
+  warmup_steps: ${max:1,${floordiv:${.steps},10}}
+  eval_every: ${max:50,${floordiv:${.steps},3}}
+  viz_every: ${.eval_every}
+  save_every: ${.eval_every}
+  eval_batches: 2
+  threads: ${threads}
   seed: 0
 
-bc:
+bc:                          # BCConfig; its seed is each run's seed of `seeds`
   steps: 2000                # full protocol: 20000
   batch_size: 32
   lr: 1.0e-3

@@ -3,6 +3,9 @@
 #   python recipes/bc_maniskill.py backbone=DIR                            # a save_lavaman directory instead of the shipped weights
 #   python recipes/bc_maniskill.py demos.per_task=100 seeds='[0,1,2]' eval.episodes=100 bc.steps=20000
 # Re-running with the same `out` reuses the demos (and the seeds already tried) and every finished BC run.
+defaults:
+  - bc@bc: base               # the schema of `bc` (BCConfig, lavaman_rl.train.configs); its seed is each run's of `seeds`
+  - _self_
 out: runs/bc_maniskill
 tasks: [PickCube-v1, StackCube-v1, PushCube-v1]
 seeds: [0]                   # BC seeds (policy init and minibatch order)

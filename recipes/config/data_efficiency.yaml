@@ -5,6 +5,7 @@
 #   python recipes/data_efficiency.py aggregate_only=true               # tables + plot from finished cells
 defaults:
   - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
+  - finetune@train: base       # the schema of `train` (FinetuneConfig, lavaman_rl.train.configs)
   - _self_
 out: runs/data_efficiency      # cells in <out>/<n>demos/<backbone>/<task>/; results.json, table.md, data_efficiency.png
 demos_root: null               # <root>/<task>/ DemoStores (train seeds 0, 2, 4, ...); null: ${out}/demos
@@ -28,13 +29,13 @@ train:                         # FinetuneConfig (steps / save_every come from bu
   lr: 5.0e-4
   backbone_lr: 1.0e-4
   weight_decay: 1.0e-4
-  warmup: 30
+  warmup_steps: 30
   grad_clip: 1.0
   augment: true
   max_angle: 3.141592653589793
   max_shift: 0.1
   freeze_backbone: false
-  bf16: true
+  amp: bf16
   keep_last: 0
   log_every: 10
   seed: 0

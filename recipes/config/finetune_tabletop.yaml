@@ -4,6 +4,7 @@
 #   python recipes/finetune_tabletop.py train.place_head=transport  # CLIPort's transport instead of the expanded map
 defaults:
   - backbone@model: tiny_cpu  # scratch backbone (model.preset, model.image_size, model.overrides): the CPU pretraining shape
+  - finetune@train: base      # the schema of `train` (FinetuneConfig, lavaman_rl.train.configs)
   - _self_
 method: lavaman              # column name in the tables
 tasks: [put-block-in-bowl]
@@ -19,13 +20,13 @@ train:
   lr: 5.0e-4                 # head
   backbone_lr: 1.0e-4
   weight_decay: 1.0e-4
-  warmup: 30
+  warmup_steps: 30
   grad_clip: 1.0
   augment: true
   max_angle: 3.141592653589793
   max_shift: 0.1
   freeze_backbone: false
-  bf16: true
+  amp: bf16
   save_every: 100
   keep_last: 0
   log_every: 10

@@ -3,6 +3,7 @@
 # simulated cluttered OOPP scenes in the OCID-Ref layout; point data.root at a real OCID-Ref copy
 # (<root>/OCID-Ref/{train,val}_expressions.json + <root>/OCID-dataset/...) to run the real benchmark.
 defaults:
+  - grounding@train: base      # the schema of `train` (GroundingConfig, lavaman_rl.train.configs)
   - _self_
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: disabled
@@ -20,7 +21,7 @@ backbones:                   # method name -> checkpoint directory (save_lavaman
 image_size: [224, 224]       # used by scratch backbones; checkpoints keep their own size
 text_encoder: minilm
 
-train: {steps: 600, batch: 32, lr: 1.0e-3, weight_decay: 1.0e-4, giou_weight: 1.0, hidden: 256,
+train: {steps: 600, batch_size: 32, lr: 1.0e-3, weight_decay: 1.0e-4, giou_weight: 1.0, hidden: 256,
         freeze_backbone: true, seed: 0, log_every: 50}
 threads: 2
 

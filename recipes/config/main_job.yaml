@@ -5,6 +5,8 @@
 # Every stage reuses its outputs when present (re-running resumes).
 defaults:
   - backbone@model: tiny_cpu   # the network of every method: the shipped weights' shape
+  - pretrain@pretrain: base     # schemas (lavaman_rl.train.configs): PretrainConfig, FinetuneConfig
+  - finetune@finetune: base
   - _self_
 out: runs/main_job
 threads: 2
@@ -21,27 +23,34 @@ methods: [shipped, lavaman, scratch]  # shipped: the shipped weights; lavaman: p
                                # scratch: no pre-training; no_language: pretrained here with a blank instruction
 shipped_weights: tiny-tabletop # name (modules/zoo.py) or save_lavaman directory of the `shipped` row
 pretrain:                      # the short pretraining of the `lavaman` row (network: `model`)
-  changed_weight: 20.0         # changed-patch loss weight, as for the shipped weights (docs/pretraining.md)
+  preset: ${model.preset}
+  image_size: ${model.image_size}
+  model_overrides:             # added to model.overrides
+    changed_weight: 20.0       # changed-patch loss weight, as for the shipped weights (docs/pretraining.md)
   batch_size: 16
   base_lr: 8.0e-3              # lr = base_lr * batch / 256 (5e-4)
   warmup_steps: 30
-  total_steps: 600
+  steps: 600
   amp: fp32                    # tiny matmuls: bf16 no faster on these CPUs (docs/pretraining.md)
   mask_ratio: 0.95
   seed: 0
+  eval_every: 150              # a quarter of the steps
+  viz_every: 150
+  save_every: 150
+  threads: ${threads}
 finetune:
   steps: 360
   batch_size: 8
   lr: 5.0e-4
   backbone_lr: 1.0e-4
   weight_decay: 1.0e-4
-  warmup: 30
+  warmup_steps: 30
   grad_clip: 1.0
   augment: true
   max_angle: 3.141592653589793
   max_shift: 0.1
   freeze_backbone: false
-  bf16: true
+  amp: bf16
   save_every: 120              # 3 checkpoints to choose from on val seeds
   keep_last: 0
   log_every: 10

@@ -2,7 +2,11 @@
 # generates a small tabletop/OOPP pair set, trains the tiny preset on CPU for a few minutes,
 # evaluates the pretext task and writes everything under `out`.
 # Presets: pretrain_preset=tiny_cpu (default) | b16 (paper) | ref (reference code's registered model).
+# Every knob of the run itself is a field of `pretrain` (lavaman_rl.train.pretrain.PretrainConfig, the
+# ConfigStore schema pretrain/base shared with the main job and the kitchen recipe), e.g.
+#   python recipes/pretrain_goal_image.py pretrain.steps=500 pretrain.batch_size=8 pretrain.language=false
 defaults:
+  - pretrain@pretrain: base     # the schema and its defaults
   - _self_
   - pretrain_preset: tiny_cpu   # after _self_: the preset's values win over the defaults below
   - override hydra/hydra_logging: disabled
@@ -14,11 +18,7 @@ logger: none          # also send the scalars to a TorchRL logger under ${out}: 
 
 data:
   pairs: null        # a pair root (PairWriter format); null = generate from the simulator into ${out}/data
-  heldout: null      # held-out pair root; null = the generated val-split pairs, or a val_fraction split of `pairs`
-  val_fraction: 0.1  # used when `heldout` is null and `pairs` is given
-  source_weights: null  # e.g. {oopp: 0.5, bridge: 0.25, droid: 0.25}; null = every pair equally likely
-  num_workers: 0
-  resized_copy: false  # true: train on a copy of the pairs resized once to model.image_size (${out}/cache)
+  heldout: null      # held-out pair root; null = the generated val-split pairs, or a pretrain.val_fraction split of `pairs`
   generate:          # simulator pairs: one pair per completed sub-goal of an oracle demonstration
     seed: 0
     heldout_seed: 100000
@@ -33,18 +33,22 @@ data:
     heldout: {put-block-in-bowl: 10, stack-block-pyramid-seq: 5, packing-seen-objects-seq: 2}
     heldout_inter: {}  # OOPP held-out classes (val split), e.g. {packing-objects-inter-seq: 200}
 
-model:
-  text_encoder: minilm  # offline default; clip / clip:<dir> for the paper's CLIP text tokens
-  overrides: {}         # any LavaManConfig field
 
-ablation:               # paper Fig. 6
+pretrain:
+  text_encoder: minilm  # offline default; clip / clip:<dir> for the paper's CLIP text tokens
+  model_overrides: {}   # any LavaManConfig field
+  # paper Fig. 6
   mask_ratio: 0.95
   fusion: true          # false: no fusion blocks, text only as decoder memory
   asymmetric_mask: true # false: the start image is masked too
   start_mask_ratio: 0.75
   language: true        # false: train with empty instructions (the no-language baseline)
-
-train:
+  # data
+  val_fraction: 0.1     # used when data.heldout is null and data.pairs is given
+  source_weights: null  # e.g. {oopp: 0.5, bridge: 0.25, droid: 0.25}; null = every pair equally likely
+  num_workers: 0
+  resized_copy: false   # true: train on a copy of the pairs resized once to pretrain.image_size (${out}/cache)
+  # optimisation
   base_lr: 1.5e-4       # lr = base_lr * global_batch / 256
   min_lr: 0.0
   weight_decay: 0.05
@@ -52,12 +56,13 @@ train:
   grad_clip: 0.0        # <= 0: off
   amp: auto             # auto (bf16 on CUDA / AVX512-BF16 CPUs) | bf16 | fp32
   seed: 0
+  # logging and checkpoints
   log_every: 10
   eval_every: 100
   viz_every: 100
-  ckpt_every: 100
-  keep_checkpoints: 2
-  stop_after: null
+  save_every: 100
+  keep_last: 2
+  stop_after: null      # end this invocation after this step (the run stays resumable)
   eval_batches: 8
   threads: 0
 
