@@ -310,7 +310,7 @@ def test_two_variants_end_to_end_sweep_aggregate_and_resume(tmp_path):
         '"pretrain.warmup_steps=1","pretrain.eval_every=2","pretrain.viz_every=2","pretrain.save_every=2","pretrain.log_every=1",'
         '"pretrain.eval_batches=1"]'.format(tmp_path / "pairs", tmp_path / "heldout"),
         "pretext.batch_size=4", "pretext.batches=1", "finetune.n_demos=1", "finetune.steps=2", "finetune.save_every=1",
-        "finetune.n_val=1", "finetune.n_test=2", "finetune.pretrain.batch_size=2", "finetune.train.warmup_steps=1",
+        "finetune.n_val=1", "finetune.n_test=2", "finetune.train.batch_size=2", "finetune.train.warmup_steps=1",
     ]
     run = lambda *a: subprocess.run([sys.executable, str(RECIPES / "ablations.py"), *a, *common], check=True,  # noqa: E731
                                     capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=1800)
