@@ -17,6 +17,7 @@ from torchrl.envs.utils import check_env_specs
 
 from lavaman_rl import keys
 from lavaman_rl.envs.kitchen import TASKS, KitchenEnv, image_key
+from lavaman_rl.text import plain_texts
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -102,6 +103,11 @@ def test_bc_run_with_evaluation(tmp_path, tiny):
     steps, meta = store[0]
     assert meta["success"] and meta["task"] == "slide_door" and steps[keys.ACTION].shape[-1] == 9
     assert steps["observation", "image_right_cap"].shape[-3:] == (3, 224, 224)
+    # the rollout layout: outcomes under "next", the instruction per step, no duplicated next images
+    assert bool(steps["next", keys.SUCCESS][-1]) and not bool(steps[keys.SUCCESS][0])
+    assert float(steps["next", keys.REWARD].sum()) == meta["total_reward"] and steps["next", keys.DONE][-1]
+    assert plain_texts(steps.get(keys.INSTRUCTION)) == [meta["instruction"]] * steps.batch_size[0]
+    assert not [k for k in steps["next"].keys(True, True) if "image" in str(k)]
     generate_kitchen_demos(tmp_path / "demos", tasks=["slide_door"], per_task=1)  # resume: nothing to add
     assert len(store) == 1
 

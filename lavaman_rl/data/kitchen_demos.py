@@ -1,12 +1,19 @@
 """Franka Kitchen demonstrations: scripted-expert generation, R3M pickle import, BC datasets.
 
-Every demo is one :class:`~lavaman_rl.data.demos.DemoStore` episode with steps ``[T]``:
+Every demo is one :class:`~lavaman_rl.data.demos.DemoStore` episode: the TorchRL rollout ``[T]`` of the
+expert (the layout of every collector's episodes), with
 
-- ``("observation", "image_<view>")`` uint8 ``[T, 3, 224, 224]`` per camera (``left_cap``, ``right_cap``),
-- ``("observation", "state")`` float32 ``[T, 9]`` joint positions, ``"action"`` float32 ``[T, 9]``,
-- ``"reward"`` float32 ``[T, 1]``, ``"success"`` bool ``[T, 1]`` (after the step's action),
+- ``("observation", "image_<view>")`` uint8 ``[T, 3, 224, 224]`` per camera (``left_cap``, ``right_cap``;
+  named by view whatever the env's order of views),
+- ``("observation", "state")`` float32 ``[T, 9]`` joint positions, ``"language_instruction"``,
+  ``"success"`` (before the action), ``"action"`` float32 ``[T, 9]``,
+- ``("next", ...)``: ``"reward"`` float32 ``[T, 1]``, ``"success"`` / ``"done"`` / ``"terminated"`` /
+  ``"truncated"`` bool ``[T, 1]`` and the next state; the next images are not stored (step ``t + 1``'s
+  root images are step ``t``'s next ones),
 
 and metadata ``{"task", "seed", "instruction", "views", "success", "length", "total_reward", "source"}``.
+Stores written before the rollout layout kept ``"reward"`` / ``"success"`` at the root; their readers
+(BC data, pairs) read only the root images, state and action, which both layouts share.
 
 R3M's demonstrations (``final_paths_multiview_rb_200/<camera>/<env id>.pickle``, one pickle per camera
 and task) are lists of paths, each a dict with ``"observations"`` ``[T, obs_dim]`` (the first 9 entries
@@ -25,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDict
+from tensordict import NonTensorData, TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
@@ -66,22 +73,16 @@ def record_demo(task: str, seed: int, views=VIEWS, noise: float = 0.05, env: Kit
     finally:
         if own:
             env.close()
-    steps = TensorDict(
-        {
-            keys.OBS_STATE: td.get(keys.OBS_STATE),
-            keys.ACTION: td.get(keys.ACTION),
-            keys.REWARD: td.get(("next", keys.REWARD)),
-            keys.SUCCESS: td.get(("next", keys.SUCCESS)),
-        },
-        batch_size=td.batch_size,
-    )
-    for v in env.views:
-        steps.set(demo_image_key(v), td.get(image_key(v, env.views)))
-    ok = bool(steps.get(keys.SUCCESS).any())
+    images = {v: td.get(image_key(v, env.views)) for v in env.views}
+    steps = td.exclude(*(image_key(v, env.views) for v in env.views),
+                       *(("next", *image_key(v, env.views)) for v in env.views))
+    for v, img in images.items():
+        steps.set(demo_image_key(v), img)
+    ok = bool(steps.get(("next", keys.SUCCESS)).any())
     meta = {
         "task": task, "seed": int(seed), "instruction": env.task.instruction, "views": list(env.views),
         "success": ok, "length": int(td.batch_size[0]),
-        "total_reward": float(steps.get(keys.REWARD).sum()), "source": "scripted_expert",
+        "total_reward": float(steps.get(("next", keys.REWARD)).sum()), "source": "scripted_expert",
     }
     return steps, meta
 
@@ -167,7 +168,7 @@ def _resize_crop(images: np.ndarray, size: int = 224, resize: int = 256) -> torc
 
 def load_r3m_pickle(path: str | os.PathLike, view: str = "left_cap") -> list[TensorDict]:
     """One R3M demo pickle (a list of path dicts) → list of steps TensorDicts ``[T]`` in the store layout
-    (``("observation", "image_<view>")``, ``("observation", "state")``, ``"action"``, ``"reward"``)."""
+    (``("observation", "image_<view>")``, ``("observation", "state")``, ``"action"``, ``("next", "reward")``)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"R3M demo pickle not found: {str(path)!r}")
@@ -190,7 +191,7 @@ def load_r3m_pickle(path: str | os.PathLike, view: str = "left_cap") -> list[Ten
             demo_image_key(view): _resize_crop(np.asarray(p["images"], dtype=np.uint8)),
             keys.OBS_STATE: torch.as_tensor(obs[:, :9], dtype=torch.float32),
             keys.ACTION: torch.as_tensor(act, dtype=torch.float32),
-            keys.REWARD: torch.as_tensor(rew),
+            ("next", keys.REWARD): torch.as_tensor(rew),
         }, batch_size=[T]))
     return out
 
@@ -218,10 +219,12 @@ def import_r3m_demos(r3m_root: str | os.PathLike, store_root: str | os.PathLike,
                                      f"but {other.batch_size[0]} in {c}")
                 steps.set(demo_image_key(R3M_CAMERAS[c]), other.get(demo_image_key(R3M_CAMERAS[c])))
             T = steps.batch_size[0]
-            steps.set(keys.SUCCESS, torch.zeros(T, 1, dtype=torch.bool))
+            # R3M's paths carry no success signal; the demos are successful by construction
+            steps.set(("next", keys.SUCCESS), torch.zeros(T, 1, dtype=torch.bool))
+            steps.set(keys.INSTRUCTION, NonTensorData(spec.instruction, batch_size=[T]))
             store.append(steps, {"task": task, "seed": i, "instruction": spec.instruction,
                                  "views": [R3M_CAMERAS[c] for c in cameras], "success": True, "length": T,
-                                 "total_reward": float(steps.get(keys.REWARD).sum()), "source": "r3m"})
+                                 "total_reward": float(steps.get(("next", keys.REWARD)).sum()), "source": "r3m"})
     return store
 
 
