@@ -32,6 +32,15 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
 
 
+def save_figure(fig, path: str | os.PathLike, dpi: int = 100) -> Path:
+    """Writes the matplotlib figure ``fig`` atomically to ``path`` (format from its suffix) and closes it."""
+    from matplotlib import pyplot  # imported here so that the leaf module does not load matplotlib
+
+    written = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+    pyplot.close(fig)
+    return written
+
+
 def read_json(path: str | os.PathLike, what: str = "JSON file"):
     """Parsed JSON of ``path``; ``FileNotFoundError`` / ``ValueError`` naming the file (and ``what``
     it should hold) when it is missing, unreadable or not valid JSON."""

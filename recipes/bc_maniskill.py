@@ -51,7 +51,7 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.envs.maniskill import TASKS, ManiSkillEnv
 from lavaman_rl.evaluate.kitchen import log_rollout
@@ -282,8 +282,7 @@ def plot_success(summary: dict, tasks: list[str], png: Path) -> None:
     ax.legend(fontsize=7)
     ax.set_title("ManiSkill BC on frozen features (95 % bootstrap intervals)", fontsize=9)
     fig.tight_layout()
-    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=100))
-    plt.close(fig)
+    save_figure(fig, png, dpi=100)
 
 
 @hydra.main(config_path="config", config_name="bc_maniskill", version_base=None)

@@ -26,7 +26,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.data.seeds import split_seeds
 from lavaman_rl.deploy import DeployPipeline, load_policy
 from lavaman_rl.deploy.episode import run_sim_episode, summarise_episodes
@@ -67,8 +67,7 @@ def plot_maps(path: Path, plan, color_ref: np.ndarray, height_ref: np.ndarray, t
     axes[1].set_title("reconstructed colour\n(o pick, x place)", fontsize=9)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=80))
-    plt.close(fig)
+    save_figure(fig, path, dpi=80)
 
 
 def run(cfg: DictConfig) -> dict:

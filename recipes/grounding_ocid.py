@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from lavaman_rl.atomic import atomic_write
+from lavaman_rl.atomic import save_figure
 from lavaman_rl.data.grounding import OCIDRefDataset, generate_synthetic
 from lavaman_rl.evaluate.grounding import evaluate_grounding, grounding_table
 from lavaman_rl.modules import load_lavaman, make_lavaman
@@ -63,8 +63,7 @@ def plot_predictions(dataset, preds: torch.Tensor, png: Path, n: int = 8) -> Non
         ax.axis("off")
     fig.suptitle("green: target, red: prediction", fontsize=9)
     fig.tight_layout()
-    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=90))
-    plt.close(fig)
+    save_figure(fig, png, dpi=90)
 
 
 @hydra.main(config_path="config", config_name="grounding_ocid", version_base=None)

@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.atomic import atomic_write  # noqa: E402
+from lavaman_rl.atomic import save_figure  # noqa: E402
 from lavaman_rl.envs.tabletop import TASKS, TabletopEnv  # noqa: E402
 
 OWN_TASKS = ["put-block-in-bowl", "stack-block-pyramid-seq", "towers-of-hanoi-seq",
@@ -66,7 +66,7 @@ def main() -> None:
         print(f"{task}: {instruction!r} total reward {total:.3f}", flush=True)
     fig.tight_layout()
     out = Path(args.out)
-    atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=150))
+    save_figure(fig, out, dpi=150)
     print(f"wrote {out}")
 
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import atomic_write, atomic_write_text, save_figure
 
 
 def test_failed_write_keeps_the_old_file(tmp_path):
@@ -25,3 +25,20 @@ def test_temporary_file_keeps_the_suffix(tmp_path):
     seen = []
     atomic_write(tmp_path / "image.png", lambda tmp: (seen.append(tmp), open(tmp, "wb").close()))
     assert seen[0].endswith(".png") and (tmp_path / "image.png").is_file()
+
+
+def test_save_figure_writes_the_suffix_format_and_closes_the_figure(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    save_figure(fig, tmp_path / "a.png", dpi=50)
+    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert fig.number not in plt.get_fignums()
+    fig, _ = plt.subplots()
+    save_figure(fig, tmp_path / "a.pdf")
+    assert (tmp_path / "a.pdf").read_bytes()[:5] == b"%PDF-"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.pdf", "a.png"]  # no temporary file left

@@ -46,7 +46,7 @@ import numpy as np
 import torch
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.data.pairs import PairDataset, collate_pairs, make_batch
 from lavaman_rl.modules import changed_patches, sample_mask
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
@@ -236,8 +236,7 @@ def _grid_png(rows, patch: int, path: Path) -> None:
                 axes[r][c].set_title(cols[c], fontsize=8)
         axes[r][0].set_ylabel(text if len(text) < 40 else text[:37] + "...", fontsize=6)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=90))
-    plt.close(fig)
+    save_figure(fig, path, dpi=90)
 
 
 def log_metrics(log, res: dict, prefix: str = "pretext") -> None:

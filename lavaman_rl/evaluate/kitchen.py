@@ -18,7 +18,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import TransformedEnv
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write
+from lavaman_rl.atomic import save_figure
 from lavaman_rl.envs.kitchen import VIEWS, KitchenEnv, image_key
 from lavaman_rl.evaluate.rollouts import success_lift, summarise_tasks
 from lavaman_rl.evaluate.tables import format_score
@@ -221,5 +221,4 @@ def plot_success(runs: list[dict], png) -> None:
     axes[0][0].set_ylabel("success (%)")
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
-    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=100))
-    plt.close(fig)
+    save_figure(fig, png, dpi=100)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import atomic_write_text, save_figure
 
 __all__ = [
     "RAVENS_TASKS",
@@ -255,5 +255,4 @@ def plot_results(
         ax.set_yscale("log")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

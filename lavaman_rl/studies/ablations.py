@@ -54,7 +54,7 @@ from typing import Any, Iterator
 import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from lavaman_rl.atomic import atomic_write, atomic_write_text, read_json
+from lavaman_rl.atomic import atomic_write_text, read_json, save_figure
 from lavaman_rl.evaluate.tables import average_interval, format_score, lift, write_json
 
 __all__ = [
@@ -581,8 +581,7 @@ def plot(res: dict, path: str | os.PathLike) -> None:
             if i == 0:
                 ax.set_title(f"({'abcdefgh'[j]}) {res['axes'][axis]}", fontsize=9)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def write_outputs(res: dict, out: str | os.PathLike) -> None:

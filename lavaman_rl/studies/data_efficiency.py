@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lavaman_rl.atomic import atomic_write, atomic_write_text, read_json
+from lavaman_rl.atomic import atomic_write_text, read_json, save_figure
 from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json
 from lavaman_rl.evaluate.tabletop import split_episode_scores
@@ -257,8 +257,7 @@ def plot(res: dict, path: str | os.PathLike) -> None:
     axes[0][0].set_ylabel("test score (95 % interval)")
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def write_outputs(res: dict, out: str | os.PathLike) -> None:

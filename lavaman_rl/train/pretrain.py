@@ -40,7 +40,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.core.metrics_log import MetricsLog, read_metrics
 from lavaman_rl.core.precision import autocast_dtype
 from lavaman_rl.core.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
@@ -517,5 +517,4 @@ def _plot_losses(metrics: Path, png: Path) -> None:
     ax.set_yscale("log")
     ax.legend()
     fig.tight_layout()
-    atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=100))
-    plt.close(fig)
+    save_figure(fig, png, dpi=100)
