@@ -11,14 +11,19 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
+_UMASK = os.umask(0o022)  # read once, at import (os.umask can only be read by setting it) ...
+os.umask(_UMASK)  # ... and put back at once
+
 
 def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Path:
     """Calls ``write(tmp_path)`` (the temporary file keeps ``path``'s suffix, so writers that infer the
-    format from it work), then renames it to ``path``; the temporary file is removed on failure."""
+    format from it work), then renames it to ``path``; the temporary file is removed on failure. The
+    file gets the permissions of any newly created file (``0666`` less the umask)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes the file private (0600); give it a new file's mode
     try:
         write(tmp)
         os.replace(tmp, path)

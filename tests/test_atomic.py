@@ -42,3 +42,12 @@ def test_save_figure_writes_the_suffix_format_and_closes_the_figure(tmp_path):
     save_figure(fig, tmp_path / "a.pdf")
     assert (tmp_path / "a.pdf").read_bytes()[:5] == b"%PDF-"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.pdf", "a.png"]  # no temporary file left
+
+
+def test_written_file_has_a_new_files_permissions(tmp_path):
+    import stat
+
+    path = atomic_write_text(tmp_path / "results.json", "{}")
+    plain = tmp_path / "plain.json"
+    plain.write_text("{}")  # a file made by open() under the process's umask
+    assert stat.S_IMODE(path.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode)  # not mkstemp's 0600
