@@ -51,12 +51,12 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write_text, save_figure
+from lavaman_rl.atomic import save_figure
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.envs.maniskill import TASKS, ManiSkillEnv
 from lavaman_rl.evaluate.kitchen import log_rollout
 from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summarise_tasks
-from lavaman_rl.evaluate.tables import format_score, write_json
+from lavaman_rl.evaluate.tables import format_score, write_json, write_results
 from lavaman_rl.modules import build_lavaman, load_lavaman
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
 from lavaman_rl.train.bc import train_bc
@@ -350,8 +350,7 @@ def main(cfg: DictConfig) -> dict:
     results = {"config": OmegaConf.to_container(cfg, resolve=True), "planner": planner, "summary": summary,
                "table": table, "runs": runs, "backbone_image_size": list(size) if size else None,
                "wall_time_s": {"total": round(wall, 1), "demos": round(t_demos, 1)}}
-    write_json(results, out / "results.json")
-    atomic_write_text(out / "table.md", table)
+    write_results(out, results, table)
     plot_success(summary, list(cfg.tasks), out / "success.png")
     print("\nManiSkill BC success (%), final evaluation, " f"{cfg.eval.episodes} rollouts x {len(cfg.seeds)} BC seed(s)\n")
     print(table)

@@ -16,7 +16,7 @@ import torch
 from omegaconf import DictConfig
 
 
-from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_json
+from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_results
 from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, select_checkpoint
 from lavaman_rl.core.checkpoint import list_checkpoints
 
@@ -58,9 +58,8 @@ def run(cfg: DictConfig) -> dict:
     finally:
         if recorder is not None:
             recorder.close()
-    write_json(results, out / "results.json")
     table = markdown_tables(results)
-    (out / "table.md").write_text(table)
+    write_results(out, results, table)
     plot_results(results, out / "results.png")
     print(table)
     if recorder is not None:

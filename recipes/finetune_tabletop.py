@@ -22,9 +22,10 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 
+from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.evaluate.tables import markdown_tables
-from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.configs import register_configs
@@ -54,7 +55,7 @@ def run(cfg: DictConfig) -> dict:
         logger=make_logger(cfg.get("logger"), out, cfg.method),
     )
     table = markdown_tables({cfg.method: res})
-    (out / "table.md").write_text(table)
+    atomic_write_text(out / "table.md", table)
     print(table)
     if cfg.eval.rerun:
         print(f"rollouts: rerun {out / 'eval.rrd'}")

@@ -34,7 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.data.importers import pairs_from_demos
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json
+from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.core.metrics_log import read_metrics
@@ -144,9 +144,8 @@ def run(cfg: DictConfig) -> dict:
         curves[LABELS[m]] = [(r["step"], r["loss"]) for r in read_metrics(out / "finetune" / m)]
 
     lift = {LABELS[m]: lift_over(scores[m], scores["scratch"]) for m in methods if m != "scratch" and "scratch" in methods}
-    write_json({**results, "lift": lift}, out / "results.json")
     table = markdown_tables(results)
-    (out / "table.md").write_text(table)
+    write_results(out, {**results, "lift": lift}, table)
     plot_results(results, out / "results.png", curves=curves)
     times["total"] = time.time() - t_start
     write_json({"seconds": times, "methods": methods, "tasks": tasks, "n_demos": int(cfg.n_demos),

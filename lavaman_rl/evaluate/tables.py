@@ -14,6 +14,7 @@ from lavaman_rl.atomic import atomic_write_text, save_figure
 
 __all__ = [
     "RAVENS_TASKS",
+    "write_results",
     "OOPP_TASKS",
     "summarise",
     "bootstrap_interval",
@@ -210,6 +211,12 @@ def markdown_tables(by_method: dict[str, dict]) -> str:
 def write_json(obj, path: str | os.PathLike) -> None:
     """Write JSON atomically (temporary file + rename)."""
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True))
+
+
+def write_results(out: str | os.PathLike, results: dict, table: str) -> None:
+    """A run's ``results.json`` (``results``) and ``table.md`` (``table``) under ``out``, each atomically."""
+    write_json(results, os.path.join(out, "results.json"))
+    atomic_write_text(os.path.join(out, "table.md"), table)
 
 
 def plot_results(

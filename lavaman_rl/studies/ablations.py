@@ -54,8 +54,8 @@ from typing import Any, Iterator
 import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from lavaman_rl.atomic import atomic_write_text, read_json, save_figure
-from lavaman_rl.evaluate.tables import average_interval, format_score, lift, write_json
+from lavaman_rl.atomic import read_json, save_figure
+from lavaman_rl.evaluate.tables import average_interval, format_score, lift, write_json, write_results
 
 __all__ = [
     "AXES", "BASE", "OOPP_SOURCE", "Variant", "fig6_variants", "select_variants", "switches", "variant_config",
@@ -586,8 +586,6 @@ def plot(res: dict, path: str | os.PathLike) -> None:
 
 def write_outputs(res: dict, out: str | os.PathLike) -> None:
     """``results.json``, ``table.md`` and (when a variant has finished) ``ablations.png`` under ``out``."""
-    out = Path(out)
-    write_json(res, out / "results.json")
-    atomic_write_text(out / "table.md", markdown(res))
+    write_results(out, res, markdown(res))
     if any(r["finished"] for r in res["variants"]):
-        plot(res, out / "ablations.png")
+        plot(res, Path(out) / "ablations.png")

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lavaman_rl.atomic import atomic_write_text, read_json, save_figure
+from lavaman_rl.atomic import read_json, save_figure
 from lavaman_rl.core.metrics_log import read_metrics
-from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json
+from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 
 __all__ = ["Cell", "cell_dir", "run_cell", "read_cell", "aggregate", "check_targets", "markdown", "plot"]
@@ -261,11 +261,10 @@ def plot(res: dict, path: str | os.PathLike) -> None:
 
 
 def write_outputs(res: dict, out: str | os.PathLike) -> None:
-    out = Path(out)
-    write_json(res, out / "results.json")
-    atomic_write_text(out / "table.md", markdown(res))
+    """``results.json``, ``table.md`` and (when a cell has finished) ``data_efficiency.png`` under ``out``."""
+    write_results(out, res, markdown(res))
     if res["cells"]:
-        plot(res, out / "data_efficiency.png")
+        plot(res, Path(out) / "data_efficiency.png")
 
 
 __all__ += ["write_outputs", "BASELINE"]
