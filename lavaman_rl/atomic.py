@@ -8,11 +8,17 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from functools import cache
 from pathlib import Path
 from typing import Callable
 
-_UMASK = os.umask(0o022)  # read once, at import (os.umask can only be read by setting it) ...
-os.umask(_UMASK)  # ... and put back at once
+
+@cache
+def _umask() -> int:
+    """The process's umask, read on the first write (``os.umask`` can only be read by setting it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Path:
@@ -23,8 +29,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Pat
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
-    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes the file private (0600); give it a new file's mode
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file private (0600); give it a new file's mode
         write(tmp)
         os.replace(tmp, path)
     finally:
