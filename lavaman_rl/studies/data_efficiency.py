@@ -76,7 +76,7 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     old = read_json(path, "training-scene results") if path.is_file() else {}
     if n_train > 0 and (old.get("checkpoint") != res["checkpoint"] or "seeds" not in old
                         or old.get(cell.task, {}).get("n_episodes") != n_train):
-        seeds = [int(store.metas()[i]["seed"]) for i in range(n_train)]
+        seeds = [int(m["seed"]) for m in store.metas()[:n_train]]  # one read of the metadata
         ts = evaluate_checkpoint(out / "checkpoints" / res["checkpoint"], [cell.task], "train", n_train,
                                  mode=mode, method=f"{cell.backbone}:train", progress=progress, seeds=seeds)
         ts["checkpoint"], ts["seeds"] = res["checkpoint"], seeds
