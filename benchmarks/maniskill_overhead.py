@@ -14,7 +14,10 @@ processes hold the cores, so it is the steadier measure on a shared machine).
 
 ``rgb`` renders the 128 x 128 base camera every step (the setting of the demos and the BC evaluation);
 ``state`` renders nothing, the case where the wrapper's fixed cost weighs most. A last line times the
-wrapper alone: the same ``step_and_maybe_reset`` loop with ManiSkill's step replaced by a cached result.
+wrapper alone: the same ``step_and_maybe_reset`` loop with ManiSkill's step replaced by a cached result;
+and one more TorchRL's step loop alone: an ``EnvBase`` with the wrapper's specs whose ``_step`` clones a
+prepared result (what any TorchRL env pays per step, whatever it wraps), with and without the
+instruction entry.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ import time
 
 import numpy as np
 import torch
+from torchrl.data import Composite
+from torchrl.envs import EnvBase
 
 from lavaman_rl import keys
 from lavaman_rl.envs.maniskill import ManiSkillEnv
@@ -84,6 +89,39 @@ def wrapper_alone(env: ManiSkillEnv, actions: torch.Tensor, repeats: int) -> flo
         env._gym = real
 
 
+class _NoOpEnv(EnvBase):
+    """TorchRL's own step loop: an ``EnvBase`` with the wrapper's specs (state, success, instruction, done
+    flags) whose ``_step`` only clones one prepared result, so a block of it times what TorchRL's
+    ``step_and_maybe_reset`` costs around any ``_step``."""
+
+    batch_locked = True
+
+    def __init__(self, like: ManiSkillEnv, instruction: bool = True):
+        super().__init__(device="cpu", batch_size=[])
+        drop = [] if instruction else [keys.INSTRUCTION]
+        self.observation_spec = Composite({k: v.clone() for k, v in like.observation_spec.items() if k not in drop})
+        self.action_spec = like.action_spec.clone()
+        self.reward_spec = like.reward_spec.clone()
+        self.done_spec = like.done_spec.clone()
+        self._out = like.rollout(1).get("next")[0].exclude(keys.ACTION, *drop)
+
+    def _reset(self, tensordict=None, **kwargs):
+        return self._out.exclude(keys.REWARD).clone()
+
+    def _step(self, tensordict):
+        return self._out.clone()
+
+    def _set_seed(self, seed):
+        pass
+
+
+def torchrl_alone(env: ManiSkillEnv, actions: torch.Tensor, repeats: int, instruction: bool = True) -> float:
+    """Median CPU ms per ``step_and_maybe_reset`` of :class:`_NoOpEnv` (the floor any EnvBase pays)."""
+    noop = _NoOpEnv(env, instruction)
+    wrapper_block(noop, actions[:10])
+    return 1e3 * statistics.median(wrapper_block(noop, actions)[1] for _ in range(repeats))
+
+
 def measure(task: str, pixels: bool, steps: int, repeats: int) -> dict:
     env = ManiSkillEnv(task, pixels=pixels, image_size=(128, 128), max_steps=10 * steps)
     try:
@@ -97,6 +135,8 @@ def measure(task: str, pixels: bool, steps: int, repeats: int) -> dict:
             raw.append(raw_block(env, actions))
             wrapped.append(wrapper_block(env, actions_t))
         alone = wrapper_alone(env, actions_t, repeats)
+        floor = torchrl_alone(env, actions_t, repeats)
+        floor_no_text = torchrl_alone(env, actions_t, repeats, instruction=False)
     finally:
         env.close()
     out = {}
@@ -104,7 +144,7 @@ def measure(task: str, pixels: bool, steps: int, repeats: int) -> dict:
         r, w = statistics.median(x[i] for x in raw), statistics.median(x[i] for x in wrapped)
         out[clock] = {"raw_ms": 1e3 * r, "wrapper_ms": 1e3 * w, "ratio": w / r,
                       "pairwise": [b[i] / a[i] for a, b in zip(raw, wrapped)]}
-    out["alone_cpu_ms"] = alone
+    out["alone_cpu_ms"], out["torchrl_cpu_ms"], out["torchrl_no_text_cpu_ms"] = alone, floor, floor_no_text
     return out
 
 
@@ -120,7 +160,7 @@ def main() -> None:
           f"torch threads 1\n")
     print("| observations | clock | raw ManiSkill step (ms) | wrapper step (ms) | wrapper / raw | per-block ratios |")
     print("|---|---|---:|---:|---:|---|")
-    alone = []
+    alone, floor, floor_no_text = [], [], []
     for mode in args.modes.split(","):
         res = measure(args.task, mode == "rgb", args.steps, args.repeats)
         label = "rgb 128 x 128 + state" if mode == "rgb" else "state only"
@@ -129,8 +169,14 @@ def main() -> None:
             print(f"| {label} | {clock} | {r['raw_ms']:.2f} | {r['wrapper_ms']:.2f} | {r['ratio']:.3f} | "
                   f"{', '.join(f'{x:.3f}' for x in r['pairwise'])} |", flush=True)
         alone.append((label, res["alone_cpu_ms"]))
+        floor.append((label, res["torchrl_cpu_ms"]))
+        floor_no_text.append((label, res["torchrl_no_text_cpu_ms"]))
     print("\nthe wrapper alone (ManiSkill's step replaced by a cached result), CPU ms per step: "
           + "; ".join(f"{label} {ms:.3f}" for label, ms in alone))
+    print("TorchRL's step loop alone (an EnvBase with the same specs whose _step clones one result), CPU ms per step: "
+          + "; ".join(f"{label} {ms:.3f}" for label, ms in floor))
+    print("the same without the instruction entry, CPU ms per step: "
+          + "; ".join(f"{label} {ms:.3f}" for label, ms in floor_no_text))
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ space, which TorchRL's ``GymWrapper`` mis-reads; this env talks to the ManiSkill
 exposes the project's keys:
 
 - ``("observation", "image")`` uint8 ``[3, H, W]`` from the task's ``base_camera`` (``pixels=True``),
-- ``("observation", "state")`` float32 ``[S]``: robot qpos, qvel and the task's extra state, flattened,
+- ``("observation", "state")`` float32 ``[S]``: robot qpos, qvel and the task's extra state, flattened
+  (``env.state_layout``: part name → ``(start, stop)``),
 - ``"language_instruction"``: the task's instruction,
 - ``"action"`` float32 ``[A]``, the controller's action within the action spec's bounds. With
   ``pd_joint_pos`` (the default, which the motion planner needs) ``A = 8``: the 7 arm-joint position
@@ -61,11 +62,23 @@ TASKS = {
 }
 
 
+def _state_parts(obs: dict) -> list[tuple[str, torch.Tensor]]:
+    """``(name, value)`` of the state's parts in order: qpos, qvel, then the ``extra`` entries by name."""
+    return [("qpos", obs["agent"]["qpos"]), ("qvel", obs["agent"]["qvel"])] + [(k, obs["extra"][k]) for k in sorted(obs["extra"])]
+
+
 def _flat_state(obs: dict) -> torch.Tensor:
     """qpos, qvel and every ``extra`` entry of a ManiSkill observation, flattened to float32 ``[S]``."""
-    parts = [obs["agent"]["qpos"], obs["agent"]["qvel"]]
-    parts += [obs["extra"][k] for k in sorted(obs["extra"])]
-    return torch.cat([torch.as_tensor(x).reshape(1, -1).float() for x in parts], dim=-1)[0]
+    return torch.cat([torch.as_tensor(x).reshape(1, -1).float() for _, x in _state_parts(obs)], dim=-1)[0]
+
+
+def _state_layout(obs: dict) -> dict[str, tuple[int, int]]:
+    """Part name → ``(start, stop)`` of its entries in the flattened state."""
+    layout, at = {}, 0
+    for name, x in _state_parts(obs):
+        n = torch.as_tensor(x).reshape(1, -1).shape[-1]
+        layout[name], at = (at, at + n), at + n
+    return layout
 
 
 class ManiSkillEnv(EnvBase):
@@ -97,6 +110,7 @@ class ManiSkillEnv(EnvBase):
         self.episode_seed: int | None = None
         self.last_plan_status: str | None = None  # outcome of the last plan_demo
         obs, _ = self._gym.reset(seed=0)
+        self.state_layout = _state_layout(obs)  # e.g. {"qpos": (0, 9), "qvel": (9, 18), "tcp_pose": (18, 25)}
         self._make_spec(self._gym.unwrapped.single_action_space, _flat_state(obs).numel())
 
     def _make_spec(self, action_space, state_dim: int) -> None:

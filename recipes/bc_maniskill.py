@@ -13,17 +13,21 @@ Steps (each reused when ``out`` already holds it):
 2. backbones: ``backbone`` (shipped weights by name, default ``tiny-tabletop``, or a ``save_lavaman``
    directory) and the same architecture randomly initialised;
 3. per backbone × task × BC seed: frozen features of every demo frame (``LavaManTransform``, frames
-   resized to ``backbone_image_size``), the BatchNorm → 256 → 256 → 8 MLP on embedding ⊕ state
-   (``make_mlp_policy``) regressing the demo's actions (MSE, Adam, ``train_bc``), then rollouts on the
+   resized to ``backbone_image_size``), the BatchNorm → 256 → 256 → 8 MLP on embedding ⊕ state without
+   the ``state_exclude`` parts (``make_mlp_policy``) regressing the demo's actions in the ``action``
+   coding (MSE, Adam, ``train_bc``), then rollouts on the
    evaluation scenes ``eval.seed0, ...`` (disjoint from the demo scenes) through
    :class:`~lavaman_rl.evaluate.rollouts.RolloutEvaluator`: success rate with a 95 % bootstrap interval;
 4. ``results.json`` (runs, per-task and average success with intervals, the pretrained − random lift),
    ``table.md``, ``success.png``, ``rollouts.rrd``.
 
 Actions. The planner drives ``pd_joint_pos`` and the demos record what it sent: 7 absolute arm-joint
-targets (rad) and the gripper (1 open, -1 closed). The policy is trained on those and evaluated in an env
-with the same controller; its outputs are clamped to the action spec's bounds (the joint limits and
-[-1, 1]). The state input is the env's ``("observation", "state")``: qpos, qvel and the task's
+targets (rad) and the gripper (1 open, -1 closed). With ``action=joint_delta`` (default) the MLP regresses
+each arm target minus the joint's current position and the gripper, standardised per component
+(:class:`~lavaman_rl.modules.heads.mlp_policy.ActionCodec`, fitted on the demo steps), and the policy adds
+the position back; ``action=absolute`` regresses the recorded targets (standardised). Either way the policy
+writes absolute targets for an env with the same controller, clamped to the action spec's bounds (the joint
+limits and [-1, 1]). The state input is the env's ``("observation", "state")``: qpos, qvel and the task's
 non-privileged extras (tcp pose, goal position where the task has one).
 
 ``rollouts.rrd`` (Rerun viewer 0.23.x; newer viewers open it too, see docs/maniskill.md) holds the first
@@ -58,7 +62,7 @@ from lavaman_rl.evaluate.kitchen import log_rollout
 from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summarise_tasks
 from lavaman_rl.evaluate.tables import format_score, write_json, write_results
 from lavaman_rl.modules import build_lavaman, load_lavaman
-from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
+from lavaman_rl.modules.heads.mlp_policy import ActionCodec, make_mlp_policy, with_action_codec
 from lavaman_rl.train.bc import train_bc
 from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
@@ -183,20 +187,50 @@ def slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_")
 
 
-def run_path(runs_dir: Path, name: str, task: str, seed: int) -> Path:
-    return runs_dir / f"{slug(name)}__{task}__s{seed}.json"
+def variant(cfg: DictConfig) -> str:
+    """The settings a finished run is reused under besides backbone, task and seed (in its file name)."""
+    return "__".join([cfg.action, *[f"no_{p}" for p in cfg.state_exclude]])
 
 
-def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path) -> dict:
+def run_path(runs_dir: Path, name: str, task: str, variant: str, seed: int) -> Path:
+    return runs_dir / f"{slug(name)}__{task}__{variant}__s{seed}.json"
+
+
+def state_index(env, exclude) -> list[int]:
+    """Indices of the state entries the MLP reads: every part of ``env.state_layout`` except ``exclude``."""
+    layout = getattr(env, "base_env", env).state_layout
+    unknown = sorted(set(exclude) - set(layout))
+    if unknown:
+        raise ValueError(f"state_exclude: {unknown} are not parts of the state (parts: {list(layout)})")
+    return [i for part, (a, b) in layout.items() if part not in exclude for i in range(a, b)]
+
+
+ACTION_CODINGS = {"absolute": 0, "joint_delta": 7}  # coding -> leading state entries (arm qpos) added back
+
+
+def action_codec(coding: str, data: TensorDict) -> ActionCodec:
+    """What the MLP regresses (``action``): ``absolute`` the demos' actions as recorded, standardised per
+    component; ``joint_delta`` each arm-joint target minus the joint's position (the first 7 state entries,
+    ManiSkill's qpos), standardised, the gripper standardised as it is. Fitted on ``data``."""
+    if coding not in ACTION_CODINGS:
+        raise ValueError(f"action: expected one of {sorted(ACTION_CODINGS)}, got {coding!r}")
+    codec = ActionCodec(data.get(keys.ACTION).shape[-1], residual_dims=ACTION_CODINGS[coding])
+    return codec.fit(data.get(keys.ACTION), data.get(keys.OBS_STATE))
+
+
+def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, state_index: list[int]) -> dict:
     """One BC run and its evaluations (reused when its JSON exists). The first ``eval.record`` episodes of
     its final evaluation go to ``state["log"]``, a ``RerunLog`` made on the first episode (so that a rerun
     that trains nothing leaves an earlier recording alone)."""
-    path = run_path(runs_dir, name, task, seed)
+    path = run_path(runs_dir, name, task, variant(cfg), seed)
     if path.is_file():
         return json.loads(path.read_text())
+    codec = action_codec(cfg.action, data)
+    coded = data.clone(False).set(keys.ACTION, codec.encode(data.get(keys.ACTION), data.get(keys.OBS_STATE)))
     torch.manual_seed(seed)
-    policy = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=data.get(keys.OBS_STATE).shape[-1],
-                             action_dim=data.get(keys.ACTION).shape[-1])
+    mlp = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=len(state_index),
+                          action_dim=data.get(keys.ACTION).shape[-1], state_index=state_index)
+    policy = with_action_codec(mlp, codec)
     bc = dataclasses.replace(OmegaConf.to_object(cfg.bc), seed=seed)
     prefix = f"{slug(name)}/{task}/seed{seed}"
 
@@ -215,10 +249,11 @@ def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path) -> di
             return evaluator.evaluate(pol, cfg.eval.episodes, seed=cfg.eval.seed0,
                                       on_episode=record if final else None, progress=bar)
 
-    rows = train_bc(policy, data, bc, evaluate=evaluate, metrics_path=Path(cfg.out) / "metrics.jsonl",
-                    desc=f"{slug(name)}:{task}:{seed}")
-    run = {"backbone": name, "task": task, "seed": seed, "demos": cfg.demos.per_task, "bc_samples": data.batch_size[0],
-           "max_steps": evaluator.max_steps, "evals": rows}
+    rows = train_bc(mlp, coded, bc, evaluate=lambda _, step: evaluate(policy, step),
+                    metrics_path=Path(cfg.out) / "metrics.jsonl", desc=f"{slug(name)}:{task}:{seed}")
+    run = {"backbone": name, "task": task, "seed": seed, "action": cfg.action,
+           "state_exclude": list(cfg.state_exclude), "demos": cfg.demos.per_task,
+           "bc_samples": data.batch_size[0], "max_steps": evaluator.max_steps, "evals": rows}
     write_json(run, path)
     return run
 
@@ -320,7 +355,7 @@ def main(cfg: DictConfig) -> dict:
         for task in cfg.tasks:
             demos = task_demos(demo_root / task, cfg.demos.per_task, cfg.image_size)
             for name, m in backbones.items():
-                done = [run_path(runs_dir, name, task, int(seed)) for seed in cfg.seeds]
+                done = [run_path(runs_dir, name, task, variant(cfg), int(seed)) for seed in cfg.seeds]
                 if all(d.is_file() for d in done):  # finished earlier: no features, no env
                     runs += [json.loads(d.read_text()) for d in done]
                     continue
@@ -332,8 +367,9 @@ def main(cfg: DictConfig) -> dict:
                                              transform, max_steps=steps)
                 try:
                     check_actions(data, evaluator.env)
+                    index = state_index(evaluator.env, cfg.state_exclude)
                     for seed in cfg.seeds:
-                        run = run_one(cfg, name, task, int(seed), data, evaluator, state, runs_dir)
+                        run = run_one(cfg, name, task, int(seed), data, evaluator, state, runs_dir, index)
                         runs.append(run)
                         final = run["evals"][-1]
                         print(f"[{name}] {task} seed {seed}: success {format_score(final['success'], final['interval'])} "

@@ -123,6 +123,14 @@ def test_bc_and_evaluation_on_planned_demos(tiny):
     try:
         steps = env.plan_demo(0)
         assert steps is not None, env.last_plan_status
+        # the state's parts tile it in order, qpos first (the arm's joint positions that joint_delta adds back)
+        layout = env.state_layout
+        assert list(layout)[:2] == ["qpos", "qvel"] and layout["qpos"] == (0, 9)
+        assert [a for a, _ in layout.values()] == [0] + [b for _, b in layout.values()][:-1]
+        assert list(layout.values())[-1][1] == env.observation_spec[keys.OBS_STATE].shape[-1]
+        env.set_seed(0)
+        state = env.reset()[keys.OBS_STATE]
+        assert torch.allclose(state[:9], env._gym.unwrapped.agent.robot.get_qpos()[0].float())
     finally:
         env.close()
     T = steps.batch_size[0]
@@ -160,6 +168,64 @@ def test_bc_and_evaluation_on_planned_demos(tiny):
             check_actions(data.set(keys.ACTION, data[keys.ACTION][:, :7]), ev.env)
     finally:
         ev.close()
+
+
+def test_action_codec_round_trip_and_learning():
+    """Joint targets relative to the joint positions, standardised: ``encode`` / ``forward`` invert each
+    other, ``fit`` standardises the offsets, and on targets that are the joint positions plus a small
+    step the MLP regresses the coded targets to a lower env-unit error than the absolute ones."""
+    from lavaman_rl.modules.heads.mlp_policy import ActionCodec, make_mlp_policy, with_action_codec
+    from lavaman_rl.train.bc import BCConfig, train_bc
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(0)
+    N, E, S = 512, 16, 20
+    emb = torch.randn(N, E, generator=g)
+    state = torch.cat([torch.rand(N, 7, generator=g) * 4 - 2, torch.randn(N, S - 7, generator=g)], dim=-1)
+    step = 0.02 * torch.tanh(emb[:, :7] @ torch.randn(7, 7, generator=g))  # a small embedding-dependent step
+    grip = torch.sign(emb[:, 7:8])
+    action = torch.cat([state[:, :7] + step, grip], dim=-1)  # [N, 8]
+
+    codec = ActionCodec(8, residual_dims=7).fit(action, state)
+    raw = codec.encode(action, state)
+    assert torch.allclose(raw.mean(0), torch.zeros(8), atol=1e-5) and torch.allclose(raw.std(0, unbiased=False), torch.ones(8), atol=1e-3)
+    assert torch.allclose(codec(raw, state), action, atol=1e-5)
+    assert torch.equal(ActionCodec(8).encode(action, state), action)  # no residual, loc 0, scale 1: identity
+    with pytest.raises(ValueError, match="residual_dims"):
+        ActionCodec(8, residual_dims=9)
+    with pytest.raises(ValueError, match="action: expected last dim 8"):
+        codec.encode(action[:, :7], state)
+
+    def env_error(c: ActionCodec) -> float:
+        data = TensorDict({keys.EMBEDDING: emb, keys.OBS_STATE: state, keys.ACTION: c.encode(action, state)}, [N])
+        torch.manual_seed(0)
+        mlp = make_mlp_policy(E, state_dim=S, action_dim=8)
+        train_bc(mlp, data, BCConfig(steps=300, batch_size=32, eval_every=300))
+        with torch.no_grad():
+            pred = with_action_codec(mlp, c).eval()(data.exclude(keys.ACTION))[keys.ACTION]
+        return (pred[:, :7] - action[:, :7]).abs().mean().item()
+
+    absolute, relative = env_error(ActionCodec(8)), env_error(codec)
+    assert relative < 0.5 * absolute, (relative, absolute)
+
+
+def test_mlp_reads_only_its_state_entries():
+    """``state_index``: the MLP's output does not change with the entries it leaves out, and does with the
+    ones it reads; an index beyond the state is an error that names it."""
+    from lavaman_rl.modules.heads.mlp_policy import MLPPolicy
+
+    torch.manual_seed(0)
+    net = MLPPolicy(4, state_dim=3, action_dim=2, state_index=[0, 1, 5]).eval()
+    emb, state = torch.randn(6, 4), torch.randn(6, 8)
+    other = state.clone()
+    other[:, [2, 3, 4, 6, 7]] = torch.randn(6, 5)  # the entries it leaves out
+    assert torch.equal(net(emb, state), net(emb, other))
+    other[:, 5] += 1.0
+    assert not torch.allclose(net(emb, state), net(emb, other))
+    with pytest.raises(ValueError, match="state_index"):
+        net(emb, state[:, :5])
+    with pytest.raises(ValueError, match="state_index"):
+        MLPPolicy(4, state_dim=2, action_dim=2, state_index=[0, 1, 5])
 
 
 @pytest.mark.slow

@@ -3,26 +3,36 @@
 ``BatchNorm1d(E + S) → Linear 256 → ReLU → Linear 256 → ReLU → Linear A`` (R3M's evaluation policy: an
 MLP with hidden sizes (256, 256) and a batch norm in front). As a ``TensorDictModule`` it reads
 ``("lavaman", "embedding")`` ``[B, E]`` and ``("observation", "state")`` ``[B, S]`` and writes
-``"action"`` ``[B, A]``.
+``"action"`` ``[B, A]``. :class:`ActionCodec` changes what it regresses (e.g. joint targets relative to
+the joint positions, standardised) and maps its output back to env actions.
 """
 
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 
 from lavaman_rl import keys
 
-__all__ = ["MLPPolicy", "make_mlp_policy"]
+__all__ = ["ActionCodec", "MLPPolicy", "make_mlp_policy", "with_action_codec"]
 
 
 class MLPPolicy(nn.Module):
-    """``forward(embedding [*B, E], state [*B, S]) -> action [*B, A]`` (unbounded; envs clip)."""
+    """``forward(embedding [*B, E], state [*B, S]) -> action [*B, A]`` (unbounded; envs clip).
+
+    ``state_index``: the state entries the MLP sees (e.g. positions without velocities; ``state_dim`` is
+    then ``len(state_index)``); None: all ``state_dim`` entries."""
 
     def __init__(self, embed_dim: int, state_dim: int = 9, action_dim: int = 9,
-                 hidden: tuple[int, ...] = (256, 256)):
+                 hidden: tuple[int, ...] = (256, 256), state_index: list[int] | None = None):
         super().__init__()
+        if state_index is not None:
+            if len(state_index) != state_dim or min(state_index, default=0) < 0:
+                raise ValueError(f"state_index: expected {state_dim} (state_dim) non-negative indices, got {state_index}")
+            self.register_buffer("state_index", torch.as_tensor(state_index, dtype=torch.long))
+        else:
+            self.state_index = None
         if embed_dim < 0 or state_dim < 0 or embed_dim + state_dim == 0:
             raise ValueError(f"embed_dim/state_dim: expected non-negative with a positive sum, got {embed_dim}, {state_dim}")
         self.embed_dim, self.state_dim, self.action_dim = int(embed_dim), int(state_dim), int(action_dim)
@@ -37,6 +47,11 @@ class MLPPolicy(nn.Module):
     def forward(self, embedding: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
         if embedding.shape[-1] != self.embed_dim:
             raise ValueError(f"embedding: expected last dim {self.embed_dim}, got {list(embedding.shape)}")
+        if self.state_dim and self.state_index is not None:
+            if state.shape[-1] <= int(self.state_index.max()):
+                raise ValueError(f"state: expected more than {int(self.state_index.max())} entries (state_index), "
+                                 f"got {list(state.shape)}")
+            state = state[..., self.state_index]
         x = embedding if self.state_dim == 0 else torch.cat([embedding, state.to(embedding.dtype)], dim=-1)
         batch = x.shape[:-1]
         out = self.net(x.reshape(-1, x.shape[-1]))
@@ -45,8 +60,72 @@ class MLPPolicy(nn.Module):
 
 def make_mlp_policy(embed_dim: int, state_dim: int = 9, action_dim: int = 9,
                     hidden: tuple[int, ...] = (256, 256), embedding_key=keys.EMBEDDING,
-                    state_key=keys.OBS_STATE, action_key=keys.ACTION) -> TensorDictModule:
-    """The :class:`MLPPolicy` as a ``TensorDictModule`` (``state_dim=0``: embedding only)."""
-    net = MLPPolicy(embed_dim, state_dim, action_dim, hidden)
+                    state_key=keys.OBS_STATE, action_key=keys.ACTION,
+                    state_index: list[int] | None = None) -> TensorDictModule:
+    """The :class:`MLPPolicy` as a ``TensorDictModule`` (``state_dim=0``: embedding only; ``state_index``:
+    the state entries it reads, ``state_dim = len(state_index)``)."""
+    net = MLPPolicy(embed_dim, state_dim, action_dim, hidden, state_index)
     in_keys = [embedding_key] + ([state_key] if state_dim else [])
     return TensorDictModule(net, in_keys=in_keys, out_keys=[action_key])
+
+
+class ActionCodec(nn.Module):
+    """What the MLP regresses, and back: ``raw = (action - state[..., :R] - loc) / scale`` for training
+    targets (``encode``), ``action = raw * scale + loc + state[..., :R]`` for the env (``forward``), with
+    the state's first ``R = residual_dims`` entries padded with zeros to the action's size ``[A]``.
+
+    ``R = 0`` and ``loc = 0``, ``scale = 1`` is the identity (absolute actions). With joint-position
+    control and the joint positions at the front of the state, ``R = 7`` makes the MLP regress the change
+    of each arm-joint target from where the joint is (what a planner's next waypoint mostly is: a small
+    step), standardised per component so that a 0.01 rad joint step and a ±1 gripper command weigh
+    alike in the MSE. ``fit(actions [N, A], states [N, S])`` sets ``loc`` / ``scale`` to the mean and
+    standard deviation (floor ``min_scale``) of the offsets; they are buffers, saved with the policy.
+    """
+
+    def __init__(self, action_dim: int, residual_dims: int = 0, min_scale: float = 1e-3):
+        super().__init__()
+        if not 0 <= residual_dims <= action_dim:
+            raise ValueError(f"residual_dims: expected 0..{action_dim} (the action size), got {residual_dims}")
+        self.action_dim, self.residual_dims, self.min_scale = int(action_dim), int(residual_dims), float(min_scale)
+        self.register_buffer("loc", torch.zeros(action_dim))
+        self.register_buffer("scale", torch.ones(action_dim))
+
+    def _offset(self, state: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        r = self.residual_dims
+        if r == 0:
+            return torch.zeros_like(like)
+        if state.shape[-1] < r:
+            raise ValueError(f"state: expected at least {r} entries (residual_dims), got {list(state.shape)}")
+        pad = torch.zeros(*state.shape[:-1], self.action_dim - r, dtype=like.dtype, device=like.device)
+        return torch.cat([state[..., :r].to(like.dtype), pad], dim=-1)
+
+    def _check(self, action: torch.Tensor, name: str) -> None:
+        if action.shape[-1] != self.action_dim:
+            raise ValueError(f"{name}: expected last dim {self.action_dim}, got {list(action.shape)}")
+
+    @torch.no_grad()
+    def fit(self, actions: torch.Tensor, states: torch.Tensor) -> "ActionCodec":
+        """Per-component mean and std of ``actions - state offsets`` ``[N, A]``; returns self."""
+        self._check(actions, "actions")
+        delta = actions.float() - self._offset(states, actions.float())
+        self.loc.copy_(delta.mean(0))
+        self.scale.copy_(delta.std(0, unbiased=False).clamp_min(self.min_scale) if len(delta) > 1
+                         else torch.ones_like(self.scale))
+        return self
+
+    def encode(self, action: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """Env action ``[*B, A]`` → the MLP's regression target ``[*B, A]``."""
+        self._check(action, "action")
+        return (action - self._offset(state, action) - self.loc) / self.scale
+
+    def forward(self, raw: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """The MLP's output ``[*B, A]`` → the env action ``[*B, A]``."""
+        self._check(raw, "raw")
+        return raw * self.scale + self.loc + self._offset(state, raw)
+
+
+def with_action_codec(policy: TensorDictModule, codec: ActionCodec, state_key=keys.OBS_STATE,
+                      action_key=keys.ACTION) -> TensorDictSequential:
+    """``policy`` (trained on ``codec.encode`` targets under ``action_key``) followed by ``codec``: a
+    policy that writes env actions under ``action_key``."""
+    return TensorDictSequential(policy, TensorDictModule(codec, in_keys=[action_key, state_key], out_keys=[action_key]))

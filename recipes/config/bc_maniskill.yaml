@@ -19,6 +19,14 @@ image_size: [128, 128]       # ManiSkill base_camera render size (H, W), of the 
 # as it is (the position grid is interpolated); or [H, W], multiples of the patch size.
 backbone_image_size: model
 pool: mean                   # fused-token pooling of the feature transform: mean | mean_max
+# What the MLP regresses (each component standardised over the demo steps): joint_delta = every arm-joint
+# target minus that joint's position, the gripper as it is; absolute = the demos' actions as recorded.
+# The env always receives absolute pd_joint_pos targets (docs/maniskill.md, "Actions").
+action: joint_delta
+# State parts (env.state_layout) the MLP does not see. Without the joint velocities, as in R3M's
+# proprioception (joint positions): with them the policy copies the demos' velocities and drifts
+# (docs/maniskill.md, "What makes it learn").
+state_exclude: [qvel]
 threads: 2
 rrd: rollouts.rrd            # Rerun file (under out) of the final evaluations' first episodes
 
