@@ -24,14 +24,15 @@ def _umask() -> int:
 def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Path:
     """Calls ``write(tmp_path)`` (the temporary file keeps ``path``'s suffix, so writers that infer the
     format from it work), then renames it to ``path``; the temporary file is removed on failure. The
-    file gets the permissions of any newly created file (``0666`` less the umask)."""
+    file gets the permissions of any newly created file (``0666`` less the umask), also when ``write``
+    replaced the temporary file by one of its own (safetensors' ``save_file`` writes 0600 files)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file private (0600); give it a new file's mode
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp (and some writers) make the file private (0600)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

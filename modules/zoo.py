@@ -14,6 +14,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 # name -> model card (relative to the repository root)
 SHIPPED: dict[str, str] = {
     "tiny-tabletop": "docs/model_card_tiny_tabletop.md",
+    "tiny-tabletop-no-language": "docs/model_card_tiny_tabletop_no_language.md",
 }
 
 

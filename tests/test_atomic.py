@@ -51,3 +51,9 @@ def test_written_file_has_a_new_files_permissions(tmp_path):
     plain = tmp_path / "plain.json"
     plain.write_text("{}")  # a file made by open() under the process's umask
     assert stat.S_IMODE(path.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode)  # not mkstemp's 0600
+    # a writer that makes its own private file (safetensors' save_file writes 0600)
+    import torch
+    from safetensors.torch import save_file
+
+    weights = atomic_write(tmp_path / "model.safetensors", lambda tmp: save_file({"w": torch.zeros(2)}, tmp))
+    assert stat.S_IMODE(weights.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode)

@@ -111,17 +111,18 @@ def test_changed_weight_upweights_changed_patches(moved_pairs):
     assert float(weighted) == pytest.approx(float(err.sum() * 10 / (2 * 10 + 6)), rel=1e-5)
 
 
-def test_shipped_tiny_tabletop_loads_by_name_and_imagines(tmp_path):
-    """``load_lavaman("tiny-tabletop")`` returns the committed weights, and on freshly generated
-    val-split put-block-in-bowl pairs they beat copying the start image on the changed patches."""
+@pytest.mark.parametrize("name", ["tiny-tabletop", "tiny-tabletop-no-language"])
+def test_shipped_weights_load_by_name_and_imagine(tmp_path, name):
+    """``load_lavaman(name)`` returns the committed weights, and on freshly generated val-split
+    put-block-in-bowl pairs they beat copying the start image on the changed patches."""
     from safetensors.torch import load_file
 
     from lavaman_rl.modules import load_lavaman
     from lavaman_rl.modules.zoo import shipped_dir
     from lavaman_rl.train.sim_pairs import generate_sim_pairs
 
-    model = load_lavaman("tiny-tabletop").eval()
-    stored = load_file(str(shipped_dir("tiny-tabletop") / "model.safetensors"))
+    model = load_lavaman(name).eval()
+    stored = load_file(str(shipped_dir(name) / "model.safetensors"))
     state = model.state_dict()
     assert all(torch.equal(state[k], v) for k, v in stored.items())
     with pytest.raises(FileNotFoundError, match="shipped model name"):

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.atomic import atomic_write, atomic_write_text
 
 WEIGHTS = "model.safetensors"
 STATE = "train_state.pt"
@@ -78,7 +78,8 @@ def trainable_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:
 
 
 def _write_weights(model: torch.nn.Module, directory: Path, step: int) -> None:
-    save_file(trainable_state_dict(model), str(directory / WEIGHTS), metadata={"step": str(step)})
+    state = trainable_state_dict(model)
+    atomic_write(directory / WEIGHTS, lambda tmp: save_file(state, tmp, metadata={"step": str(step)}))
     cfg = getattr(model, "config", None)
     if cfg is not None and dataclasses.is_dataclass(cfg):
         (directory / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1, default=str))
