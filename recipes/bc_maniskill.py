@@ -27,8 +27,9 @@ each arm target minus the joint's current position and the gripper, standardised
 (:class:`~lavaman_rl.modules.heads.mlp_policy.ActionCodec`, fitted on the demo steps), and the policy adds
 the position back; ``action=absolute`` regresses the recorded targets (standardised). Either way the policy
 writes absolute targets for an env with the same controller, clamped to the action spec's bounds (the joint
-limits and [-1, 1]). The state input is the env's ``("observation", "state")``: qpos, qvel and the task's
-non-privileged extras (tcp pose, goal position where the task has one).
+limits and [-1, 1]). The state input is the env's ``("observation", "state")`` (qpos, qvel and the task's
+non-privileged extras: tcp pose, goal position where the task has one) less the ``state_exclude`` parts
+(default the joint velocities, which make the policy drift off its demos; docs/maniskill.md).
 
 ``rollouts.rrd`` (Rerun viewer 0.23.x; newer viewers open it too, see docs/maniskill.md) holds the first
 ``eval.record`` episodes of each final evaluation trained in this invocation (an invocation that trains
@@ -218,18 +219,18 @@ def action_codec(coding: str, data: TensorDict) -> ActionCodec:
     return codec.fit(data.get(keys.ACTION), data.get(keys.OBS_STATE))
 
 
-def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, state_index: list[int]) -> dict:
+def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, index: list[int]) -> dict:
     """One BC run and its evaluations (reused when its JSON exists). The first ``eval.record`` episodes of
     its final evaluation go to ``state["log"]``, a ``RerunLog`` made on the first episode (so that a rerun
-    that trains nothing leaves an earlier recording alone)."""
+    that trains nothing leaves an earlier recording alone). ``index``: the state entries the MLP reads."""
     path = run_path(runs_dir, name, task, variant(cfg), seed)
     if path.is_file():
         return json.loads(path.read_text())
     codec = action_codec(cfg.action, data)
     coded = data.clone(False).set(keys.ACTION, codec.encode(data.get(keys.ACTION), data.get(keys.OBS_STATE)))
     torch.manual_seed(seed)
-    mlp = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=len(state_index),
-                          action_dim=data.get(keys.ACTION).shape[-1], state_index=state_index)
+    mlp = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=len(index),
+                          action_dim=data.get(keys.ACTION).shape[-1], state_index=index)
     policy = with_action_codec(mlp, codec)
     bc = dataclasses.replace(OmegaConf.to_object(cfg.bc), seed=seed)
     prefix = f"{slug(name)}/{task}/seed{seed}"
