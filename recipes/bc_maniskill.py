@@ -219,6 +219,13 @@ def action_codec(coding: str, data: TensorDict) -> ActionCodec:
     return codec.fit(data.get(keys.ACTION), data.get(keys.OBS_STATE))
 
 
+def coded_dataset(data: TensorDict, coding: str) -> tuple[ActionCodec, TensorDict]:
+    """The codec of ``coding`` fitted on ``data`` and a shallow copy of ``data`` whose ``"action"`` is what
+    the MLP regresses (``codec.encode``)."""
+    codec = action_codec(coding, data)
+    return codec, data.clone(False).set(keys.ACTION, codec.encode(data.get(keys.ACTION), data.get(keys.OBS_STATE)))
+
+
 def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, index: list[int]) -> dict:
     """One BC run and its evaluations (reused when its JSON exists). The first ``eval.record`` episodes of
     its final evaluation go to ``state["log"]``, a ``RerunLog`` made on the first episode (so that a rerun
@@ -226,8 +233,7 @@ def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, index
     path = run_path(runs_dir, name, task, variant(cfg), seed)
     if path.is_file():
         return json.loads(path.read_text())
-    codec = action_codec(cfg.action, data)
-    coded = data.clone(False).set(keys.ACTION, codec.encode(data.get(keys.ACTION), data.get(keys.OBS_STATE)))
+    codec, coded = coded_dataset(data, cfg.action)
     torch.manual_seed(seed)
     mlp = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=len(index),
                           action_dim=data.get(keys.ACTION).shape[-1], state_index=index)

@@ -23,7 +23,7 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
-from bc_maniskill import ACTION_CODINGS, action_codec, bc_dataset, state_index, task_demos  # noqa: E402
+from bc_maniskill import ACTION_CODINGS, bc_dataset, coded_dataset, state_index, task_demos  # noqa: E402
 
 from lavaman_rl import keys  # noqa: E402
 from lavaman_rl.envs.maniskill import ManiSkillEnv  # noqa: E402
@@ -62,8 +62,7 @@ def main() -> None:
     evaluator = RolloutEvaluator(partial(ManiSkillEnv, args.task, image_size=(128, 128), max_steps=args.max_steps),
                                  transform, max_steps=args.max_steps)
     index = state_index(evaluator.env, args.state_exclude)
-    codec = action_codec(args.action, data)
-    coded = data.clone().set(keys.ACTION, codec.encode(data[keys.ACTION], data[keys.OBS_STATE]))
+    codec, coded = coded_dataset(data, args.action)
     pre = []
     if args.no_image:
         coded.set(keys.EMBEDDING, torch.zeros_like(coded[keys.EMBEDDING][:, :1]))
