@@ -16,24 +16,26 @@ from __future__ import annotations
 
 import fnmatch
 import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from lavaman_rl.studies.data_efficiency import Cell, aggregate, check_targets, read_cell, run_cell, write_outputs
+from lavaman_rl.studies.data_efficiency import (Cell, aggregate, check_targets, read_cell, run_cell, shared_trainings,
+                                               write_outputs)
 from lavaman_rl.train.configs import register_configs
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 
-def cells_of(cfg: DictConfig) -> list[Cell]:
-    """The study's cells in run order (budgets, then backbones, then tasks), filtered by ``only``."""
+def cells_of(cfg: DictConfig, restrict: bool = True) -> list[Cell]:
+    """The study's cells in run order (budgets, then backbones, then tasks), filtered by ``only``
+    when ``restrict``."""
     cells = [Cell(int(b.n_demos), name, task, init, int(b.steps), int(b.save_every))
              for b in cfg.budgets for name, init in cfg.backbones.items() for task in cfg.tasks]
-    if cfg.only:
+    if cfg.only and restrict:
         cells = [c for c in cells if any(fnmatch.fnmatch(f"{c.n_demos}/{c.backbone}/{c.task}", p) for p in cfg.only)]
     return cells
 
@@ -63,20 +65,26 @@ def run(cfg: DictConfig) -> dict:
     kw = dict(root=str(out), demos_root=str(demos_root), train=OmegaConf.to_container(cfg.train),
               model=OmegaConf.to_container(cfg.model), n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
               n_train_scenes=int(cfg.eval.n_train_scenes), mode=cfg.mode, threads=int(cfg.threads))
+    lead = shared_trainings(cells, cells_of(cfg, restrict=False), out, demos_root) if cells else {}
     bar = tqdm(total=len(cells), desc="cells", dynamic_ncols=True)
     if int(cfg.workers) <= 1:
-        for c in cells:
-            run_cell(c, **kw, progress=True)
+        for c in cells:  # a leader runs before its followers (it is the first of them in run order)
+            run_cell(c, **kw, progress=True, leader=lead.get(c))
             bar.update()
             outputs(cfg, out)
     else:
         with ProcessPoolExecutor(int(cfg.workers), mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_cell, c, **kw): c for c in cells}
-            for f in as_completed(futures):
-                row = f.result()
-                bar.update()
-                bar.write(f"{futures[f]}: test {row['score']:.1f} {row['score_interval']}")
-                outputs(cfg, out)
+            # a follower waits for its leader when the leader runs now
+            pending = {pool.submit(run_cell, c, **kw, leader=lead.get(c)): c for c in cells if lead.get(c) not in cells}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    c = pending.pop(f)
+                    row = f.result()
+                    bar.update()
+                    bar.write(f"{c}: test {row['score']:.1f} {row['score_interval']}")
+                    outputs(cfg, out)
+                    pending.update({pool.submit(run_cell, g, **kw, leader=c): g for g in cells if lead.get(g) == c})
     bar.close()
     res = outputs(cfg, out)
     print((out / "table.md").read_text())

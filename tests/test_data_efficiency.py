@@ -5,7 +5,11 @@ import random
 
 import pytest
 
-from lavaman_rl.studies.data_efficiency import aggregate, cell_dir, check_targets, markdown, read_cell
+import torch
+from tensordict import TensorDict
+
+from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.studies.data_efficiency import Cell, aggregate, cell_dir, check_targets, markdown, read_cell, shared_trainings
 from lavaman_rl.evaluate.tables import average_interval, difference_interval
 
 TASKS = ["put-block-in-bowl", "packing-objects-seq"]
@@ -95,6 +99,36 @@ def test_average_interval_narrows_with_episodes():
     assert lo == hi == 100.0
 
 
+def _store(root, task, seeds, offset=0.0):
+    store = DemoStore(root / task)
+    for seed in seeds:
+        store.append(TensorDict({"x": torch.full((2, 3), seed + offset)}, [2]), {"seed": seed, "task": task})
+
+
+def test_cells_with_the_same_demonstrations_share_one_fine_tuning(tmp_path):
+    demos, out = tmp_path / "demos", tmp_path / "out"
+    _store(demos, "packing-objects-seq", [0, 2])
+    _store(demos, "packing-objects-inter-seq", [0, 2])  # the same episodes, collected under another task
+    _store(demos, "put-block-in-bowl", [0, 2], offset=0.5)  # other episodes
+    tasks = ["packing-objects-seq", "packing-objects-inter-seq", "put-block-in-bowl"]
+    grid = [Cell(2, b, t, init, 4, 2) for b, init in (("pretrained", "tiny-tabletop"), ("scratch", None)) for t in tasks]
+    seq, inter = Cell(2, "scratch", tasks[0], None, 4, 2), Cell(2, "scratch", tasks[1], None, 4, 2)
+    assert shared_trainings(grid, grid, out, demos) == {
+        Cell(2, "pretrained", tasks[1], "tiny-tabletop", 4, 2): Cell(2, "pretrained", tasks[0], "tiny-tabletop", 4, 2),
+        inter: seq}
+    longer = Cell(2, "scratch", tasks[1], None, 8, 2)  # another schedule trains another network
+    assert shared_trainings([longer], [*grid, longer], out, demos) == {}
+    # a finished cell that recorded these demonstrations leads a later run of its twin...
+    d = cell_dir(out, 2, "scratch", tasks[0])
+    (d / "checkpoints" / "step_000004").mkdir(parents=True)
+    (d / "checkpoints" / "step_000004" / "train_state.pt").write_bytes(b"")
+    (d / "demos.json").write_text(json.dumps({"fingerprint": DemoStore(demos / tasks[0]).fingerprint(2)}))
+    assert shared_trainings([inter], grid, out, demos) == {inter: seq}
+    # ...not one that trained on other demonstrations (the store has changed since)
+    (d / "demos.json").write_text(json.dumps({"fingerprint": DemoStore(demos / tasks[2]).fingerprint(2)}))
+    assert shared_trainings([inter], grid, out, demos) == {}
+
+
 @pytest.mark.slow
 def test_recipe_runs_cells_in_workers_and_resumes(tmp_path):
     """The recipe end to end on one task and two backbones at 1 demo (2 workers), then a rerun that
@@ -121,3 +155,39 @@ def test_recipe_runs_cells_in_workers_and_resumes(tmp_path):
     again = mod.run(cfg)
     assert (cell_dir(tmp_path, 1, "scratch", "put-block-in-bowl") / "results.json").stat().st_mtime == mtime
     assert [c["score"] for c in again["cells"]] == [c["score"] for c in res["cells"]]
+
+
+@pytest.mark.slow
+def test_recipe_tests_an_unseen_class_task_with_the_seen_task_s_fine_tuning(tmp_path):
+    """packing-objects-inter-seq trains on the seen classes' demonstrations, so its cell reuses the
+    packing-objects-seq cell's fine-tuning (the same weights) and chooses and tests its own checkpoint."""
+    import importlib.util
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    recipes = Path(__file__).resolve().parents[1] / "recipes"
+    spec = importlib.util.spec_from_file_location("data_efficiency_recipe", recipes / "data_efficiency.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    tasks = ["packing-objects-seq", "packing-objects-inter-seq"]
+    with initialize_config_dir(config_dir=str(recipes / "config"), version_base=None):
+        cfg = compose("data_efficiency", overrides=[
+            f"out={tmp_path}", f"tasks=[{','.join(tasks)}]", "~backbones.pretrained",
+            "budgets=[{n_demos: 1, steps: 4, save_every: 2}]", "eval.n_val=2", "eval.n_test=2",
+            "eval.n_train_scenes=1", "workers=2", "train.batch_size=2"])
+    res = mod.run(cfg)
+    rows = {c["task"]: c for c in res["cells"]}
+    assert rows[tasks[1]]["trained_in"] == tasks[0] and rows[tasks[0]]["trained_in"] is None
+    seq, inter = (cell_dir(tmp_path, 1, "scratch", t) for t in tasks)
+    for ckpt in ("step_000002", "step_000004"):
+        a, b = (d / "checkpoints" / ckpt / "head.safetensors" for d in (seq, inter))
+        assert a.read_bytes() == b.read_bytes()
+    for d, t in ((seq, tasks[0]), (inter, tasks[1])):  # each cell chose and tested on its own task
+        val = json.loads((d / "val.json").read_text())
+        assert all(set(v) - {"average"} == {t} for v in val.values())
+        assert t in json.loads((d / "results.json").read_text())
+    mtime = (inter / "results.json").stat().st_mtime
+    again = mod.run(cfg)
+    assert (inter / "results.json").stat().st_mtime == mtime
+    assert {c["task"]: c["trained_in"] for c in again["cells"]} == {tasks[0]: None, tasks[1]: tasks[0]}

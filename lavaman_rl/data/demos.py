@@ -14,6 +14,7 @@ onto an existing episode fails and the writer takes the next free index).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -125,6 +126,21 @@ class DemoStore:
             order = [i for i in order if metas[i].get("seed") in seeds]
         for i in order:
             yield TensorDict.load_memmap(str(dirs[i] / "steps")), metas[i]
+
+    def fingerprint(self, n: int | None = None, ignore: tuple[str, ...] = ("task",)) -> str:
+        """SHA-256 of the first ``n`` episodes (all when None): every file under their ``steps/`` and
+        their metadata without the keys in ``ignore``. Two stores with the same fingerprint give a
+        trainer the same data, whatever task they were collected under."""
+        h = hashlib.sha256()
+        for d in self._episode_dirs()[:n]:
+            meta = {k: v for k, v in read_json(d / "meta.json", "episode metadata").items() if k not in ignore}
+            h.update(json.dumps(meta, sort_keys=True).encode())
+            for f in sorted(p for p in (d / "steps").rglob("*") if p.is_file()):
+                h.update(str(f.relative_to(d)).encode())
+                with open(f, "rb") as fh:
+                    for chunk in iter(lambda: fh.read(1 << 20), b""):
+                        h.update(chunk)
+        return h.hexdigest()
 
     def metas(self) -> list[dict]:
         """The metadata dict of every episode, in order (reads only the JSON files)."""

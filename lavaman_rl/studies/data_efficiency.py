@@ -11,22 +11,31 @@ score with its 95 % bootstrap interval over episodes, the chosen checkpoint and 
 final training loss and the score on the training scenes (memorisation); per (demo count, backbone)
 the average over tasks with an interval (episodes resampled within each task); per demo count the
 lift of every backbone over ``scratch`` with an interval of the difference.
+
+Cells whose fine-tuning would be the same run share it (``shared_trainings``): same demo count,
+backbone, init and schedule, and demonstrations with the same ``DemoStore.fingerprint`` (CLIPort's
+unseen-object tasks train on the seen objects' demonstrations, so ``packing-objects-inter-seq`` and
+``packing-objects-seq`` do). The follower copies the leader's checkpoints and chooses and tests its
+own. Every cell records what it trained on in ``demos.json`` (fingerprint, seeds, ``trained_in``).
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from lavaman_rl.atomic import read_json, save_figure
+from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.core.metrics_log import read_metrics
+from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 
-__all__ = ["Cell", "cell_dir", "run_cell", "read_cell", "aggregate", "check_targets", "markdown", "plot"]
+__all__ = ["Cell", "cell_dir", "shared_trainings", "run_cell", "read_cell", "aggregate", "check_targets", "markdown", "plot"]
 
 BASELINE = "scratch"  # the backbone every lift is measured against
 
@@ -47,14 +56,78 @@ def cell_dir(root: str | os.PathLike, n_demos: int, backbone: str, task: str) ->
     return Path(root) / f"{n_demos}demos" / backbone / task
 
 
+def _training_finished(root, cell: Cell) -> bool:
+    ckpts = list_checkpoints(cell_dir(root, cell.n_demos, cell.backbone, cell.task) / "checkpoints")
+    return bool(ckpts) and int(ckpts[-1].name[5:]) >= cell.steps
+
+
+def shared_trainings(cells: list[Cell], grid: list[Cell], root, demos_root) -> dict[Cell, Cell]:
+    """``{follower: leader}`` for the ``cells`` to run whose fine-tuning is another cell's: same demo
+    count, backbone, init and schedule, and the same fingerprint of the first ``n_demos`` episodes.
+    The leader is a ``grid`` cell that finished training on those demonstrations (its ``demos.json``
+    says so), else the group's first cell in ``cells``."""
+    prints: dict[tuple[str, int], str] = {}
+
+    def fingerprint(c: Cell) -> str:
+        if (c.task, c.n_demos) not in prints:
+            prints[c.task, c.n_demos] = DemoStore(Path(demos_root) / c.task).fingerprint(c.n_demos)
+        return prints[c.task, c.n_demos]
+
+    def recorded(c: Cell) -> str | None:
+        path = cell_dir(root, c.n_demos, c.backbone, c.task) / "demos.json"
+        return read_json(path, "cell demonstrations").get("fingerprint") if path.is_file() else None
+
+    groups: dict[tuple, list[Cell]] = {}
+    for c in dict.fromkeys([*cells, *grid]):
+        groups.setdefault((c.n_demos, c.backbone, c.init, c.steps, c.save_every), []).append(c)
+    lead: dict[Cell, Cell] = {}
+    for group in groups.values():
+        to_run = [c for c in group if c in cells]
+        if len(group) < 2 or not to_run:
+            continue
+        finished: dict[str, Cell] = {}  # fingerprint -> a cell that trained on it
+        for c in group:
+            if c not in cells and (fp := recorded(c)) and _training_finished(root, c):
+                finished.setdefault(fp, c)
+        same: dict[str, list[Cell]] = {}
+        for c in to_run:
+            same.setdefault(fingerprint(c), []).append(c)
+        for fp, run in same.items():
+            leader = finished.get(fp, run[0])
+            lead.update({c: leader for c in run if c != leader})
+    return lead
+
+
+def _copy_training(src: Path, dst: Path) -> bool:
+    """The leader's checkpoints (hard links where the file system allows) and metrics into ``dst``;
+    False (nothing copied) when ``dst`` holds checkpoints of its own."""
+    if list_checkpoints(dst / "checkpoints"):
+        return False
+    dst.mkdir(parents=True, exist_ok=True)
+    tmp = dst / ".checkpoints_tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+
+    def link(a, b):
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    shutil.copytree(src / "checkpoints", tmp, copy_function=link)
+    shutil.copy2(src / "metrics.jsonl", dst / "metrics.jsonl")
+    os.replace(tmp, dst / "checkpoints")
+    return True
+
+
 def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n_val: int, n_test: int,
-             n_train_scenes: int, mode: str | None, threads: int = 1, progress: bool = False) -> dict:
+             n_train_scenes: int, mode: str | None, threads: int = 1, progress: bool = False,
+             leader: Cell | None = None) -> dict:
     """Fine-tune and evaluate one cell (resuming), then score the chosen checkpoint on the scenes of its
     first ``min(n_demos, n_train_scenes)`` demonstrations (their seeds; ``train_scenes.json``).
-    Returns ``read_cell``."""
+    ``leader``: a cell that finished the same fine-tuning (``shared_trainings``); its checkpoints are
+    copied instead of training. Returns ``read_cell``."""
     import torch
 
-    from lavaman_rl.data.demos import DemoStore
     from lavaman_rl.evaluate.tabletop import evaluate_checkpoint
     from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
     from lavaman_rl.train.affordance import FinetuneConfig
@@ -64,6 +137,15 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     store = DemoStore(Path(demos_root) / cell.task)
     if len(store) < cell.n_demos:
         raise ValueError(f"{cell}: {Path(demos_root) / cell.task} holds {len(store)} episodes, need {cell.n_demos}")
+    metas = store.metas()[:cell.n_demos]
+    record = {"store": str(store.root), "n_episodes": cell.n_demos, "fingerprint": store.fingerprint(cell.n_demos),
+              "seeds": [m.get("seed") for m in metas]}
+    prev = read_json(out / "demos.json", "cell demonstrations") if (out / "demos.json").is_file() else {}
+    if leader is not None and _copy_training(cell_dir(root, leader.n_demos, leader.backbone, leader.task), out):
+        record["trained_in"] = leader.task
+    elif prev.get("fingerprint") == record["fingerprint"] and "trained_in" in prev:
+        record["trained_in"] = prev["trained_in"]  # a resumed follower
+    write_json(record, out / "demos.json")
     cfg = FinetuneConfig(**{**train, "steps": cell.steps, "save_every": cell.save_every})
     res = finetune_and_evaluate(
         cell.backbone, [cell.task], [store], out, cfg, init=cell.init, preset=model["preset"],
@@ -76,7 +158,7 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     old = read_json(path, "training-scene results") if path.is_file() else {}
     if n_train > 0 and (old.get("checkpoint") != res["checkpoint"] or "seeds" not in old
                         or old.get(cell.task, {}).get("n_episodes") != n_train):
-        seeds = [int(m["seed"]) for m in store.metas()[:n_train]]  # one read of the metadata
+        seeds = [int(m["seed"]) for m in metas[:n_train]]
         ts = evaluate_checkpoint(out / "checkpoints" / res["checkpoint"], [cell.task], "train", n_train,
                                  mode=mode, method=f"{cell.backbone}:train", progress=progress, seeds=seeds)
         ts["checkpoint"], ts["seeds"] = res["checkpoint"], seeds
@@ -87,7 +169,8 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
 def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -> dict | None:
     """A finished cell's row (None when its ``results.json`` is missing):
     ``{n_demos, backbone, task, score, score_interval, success_rate, n_episodes, checkpoint,
-    val_score, final_loss, train_scenes_score, episode_scores}``."""
+    val_score, final_loss, train_scenes_score, trained_in, episode_scores}`` (``trained_in``: the task whose
+    cell's fine-tuning this one reused, else None)."""
     out = cell_dir(root, n_demos, backbone, task)
     res_path = out / "results.json"
     if not res_path.is_file():
@@ -101,6 +184,7 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
     metrics = read_metrics(out)
     ts_path = out / "train_scenes.json"
     ts = read_json(ts_path, "training-scene results") if ts_path.is_file() else {}
+    demos = read_json(out / "demos.json", "cell demonstrations") if (out / "demos.json").is_file() else {}
     scores = split_episode_scores(out, task)
     if len(scores) != t["n_episodes"]:
         raise ValueError(f"{out}/episodes.jsonl: {len(scores)} test episodes for {task}, results.json says "
@@ -113,6 +197,7 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
         "n_val": val.get(ckpt, {}).get(task, {}).get("n_episodes"),
         "final_loss": metrics[-1]["loss"] if metrics else None,
         "train_scenes_score": ts.get(task, {}).get("score") if ts.get("checkpoint") == ckpt and "seeds" in ts else None,
+        "trained_in": demos.get("trained_in"),
         "episode_scores": scores,
     }
 
