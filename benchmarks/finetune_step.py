@@ -7,9 +7,10 @@ One process, one machine load, the same batches for every variant. Stages of one
 (random rotation + shift of image, height map and labels), backbone forward (encoder + fusion +
 decoder at the backbone's size), head forward split into the pick branch and the place branch (the
 36-rotation expanded map, or CLIPort's transport), the loss, backward and the optimiser step. Forward
-stages are timed with module hooks; the variants are: the default (bf16 autocast, backbone trained),
-fp32, and a frozen backbone (no backbone backward). Prints a markdown table of median milliseconds per
-stage and the share of the step.
+stages are timed with module hooks; the variants are: bf16 autocast and fp32 with the backbone trained,
+and, in the precision the default ``amp=auto`` picks on this CPU, a frozen backbone (no backbone
+backward) and the transport place head. Prints a markdown table of median milliseconds per stage and
+the share of the step.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from collections import defaultdict
 import torch
 
 from lavaman_rl import keys
+from lavaman_rl.core.precision import autocast_dtype, cpu_has_bf16
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, _optimizer, affordance_loss, build_model
 from lavaman_rl.train.augment import augment_batch
@@ -77,7 +79,8 @@ def profile(init: str | None, demos: str, cfg: FinetuneConfig, steps: int, warmu
         td.set(keys.AFFORD_PICK_PIX, pp)
         rec["augmentation"] = 1e3 * (time.perf_counter() - t)
         t = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.amp != "fp32"):
+        dtype = autocast_dtype(cfg.amp, torch.device("cpu"))
+        with torch.autocast("cpu", dtype=dtype or torch.bfloat16, enabled=dtype is not None):
             model(td)
         fwd = 1e3 * (time.perf_counter() - t)
         rec.update(timer.ms)
@@ -109,17 +112,21 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=8)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    auto = "bf16" if cpu_has_bf16() else "fp32"  # what the default, amp=auto, runs here
     variants = {
-        "bf16, backbone trained (default)": (FinetuneConfig(batch_size=args.batch_size), "expanded"),
+        "bf16, backbone trained": (FinetuneConfig(batch_size=args.batch_size, amp="bf16"), "expanded"),
         "fp32, backbone trained": (FinetuneConfig(batch_size=args.batch_size, amp="fp32"), "expanded"),
-        "bf16, backbone frozen": (FinetuneConfig(batch_size=args.batch_size, freeze_backbone=True), "expanded"),
-        "bf16, transport place head": (FinetuneConfig(batch_size=args.batch_size, place_head="transport"), "transport"),
+        f"{auto} (default), backbone frozen": (FinetuneConfig(batch_size=args.batch_size, freeze_backbone=True),
+                                               "expanded"),
+        f"{auto} (default), transport place head": (FinetuneConfig(batch_size=args.batch_size,
+                                                                   place_head="transport"), "transport"),
     }
     results = {name: profile(args.init, args.demos, cfg, args.steps, args.warmup, ph)
                for name, (cfg, ph) in variants.items()}
     stages = list(next(iter(results.values())))
     names = list(results)
-    print(f"threads {args.threads}, batch {args.batch_size}, median of {args.steps} steps (ms; share of the step)\n")
+    print(f"threads {args.threads}, batch {args.batch_size}, median of {args.steps} steps (ms; share of the step); "
+          f"native bf16 (AVX512-BF16 / AMX): {'yes' if cpu_has_bf16() else 'no'}, so amp=auto runs {auto}\n")
     print("| stage | " + " | ".join(names) + " |")
     print("|---" * (len(names) + 1) + "|")
     totals = {n: sum(results[n].values()) for n in names}

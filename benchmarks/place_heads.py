@@ -35,7 +35,10 @@ from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss
 
 
 def _bf16(cfg: dict) -> bool:
-    """Whether a run's ``finetune_config.json`` trained under bf16 (``amp``; runs before it: ``bf16``)."""
+    """Whether a run's ``finetune_config.json`` trained under bf16 (``autocast``, the precision used;
+    runs before it: ``amp``, then ``bf16``)."""
+    if "autocast" in cfg:
+        return cfg["autocast"] == "bf16"
     return cfg["amp"] != "fp32" if "amp" in cfg else bool(cfg.get("bf16", True))
 
 

@@ -191,6 +191,11 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
     assert [r["step"] for r in m] == [1, 2] and all(math.isfinite(r["loss"]) for r in m)
     assert json.loads((tmp_path / "run" / "results.json").read_text())["average"]["n_tasks"] == 1
     assert set(json.loads((tmp_path / "run" / "val.json").read_text())) == {"step_000001", "step_000002"}
+    from lavaman_rl.core.precision import cpu_has_bf16
+
+    # amp=auto records the precision it ran: bf16 only where the CPU has native bf16 matmuls
+    assert json.loads((tmp_path / "run" / "finetune_config.json").read_text())["autocast"] == (
+        "bf16" if cpu_has_bf16() else "fp32")
     from lavaman_rl.viz.rerun_log import entities
 
     logged = entities(tmp_path / "eval.rrd")

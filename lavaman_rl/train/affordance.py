@@ -80,7 +80,8 @@ class FinetuneConfig:
     max_angle: float = math.pi
     max_shift: float = 0.1
     freeze_backbone: bool = False
-    amp: str = "bf16"  # "bf16" | "fp32" | "auto" (bf16 where the CPU has AVX512-BF16 / AMX: ~2× faster)
+    amp: str = "auto"  # "auto" (bf16 where the CPU has AVX512-BF16 / AMX, 1.5× faster there; fp32 elsewhere,
+    #                    where bf16 is emulated: 11× slower on an AVX2-only CPU) | "bf16" | "fp32"
     save_every: int = 250
     keep_last: int = 0  # 0: keep every saved checkpoint (CLIPort protocol picks one on val seeds)
     log_every: int = 10
@@ -294,7 +295,8 @@ def finetune(
         last = ckpts[-1]
         model.load_state_dict(load_affordance(last).state_dict())
         step = int(load_train_state(last, opt, generators={"sample": gen})["step"])
-    (out / "finetune_config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    (out / "finetune_config.json").write_text(json.dumps(
+        {**asdict(cfg), "autocast": "bf16" if amp_dtype is torch.bfloat16 else "fp32"}, indent=2))
     if step >= cfg.steps:
         return model
     model.train()

@@ -35,7 +35,7 @@ train:                         # FinetuneConfig (steps / save_every come from bu
   max_angle: 3.141592653589793
   max_shift: 0.1
   freeze_backbone: false
-  amp: bf16
+  amp: auto                   # bf16 on AVX512-BF16 / AMX CPUs, else fp32 (bf16 is emulated there: 11x slower)
   keep_last: 0
   log_every: 10
   seed: 0

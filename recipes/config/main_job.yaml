@@ -50,7 +50,7 @@ finetune:
   max_angle: 3.141592653589793
   max_shift: 0.1
   freeze_backbone: false
-  amp: bf16
+  amp: auto                   # bf16 on AVX512-BF16 / AMX CPUs, else fp32 (bf16 is emulated there: 11x slower)
   save_every: 120              # 3 checkpoints to choose from on val seeds
   keep_last: 0
   log_every: 10
