@@ -129,10 +129,8 @@ def test_cells_with_the_same_demonstrations_share_one_fine_tuning(tmp_path):
     assert shared_trainings([inter], grid, out, demos) == {}
 
 
-@pytest.mark.slow
-def test_recipe_runs_cells_in_workers_and_resumes(tmp_path):
-    """The recipe end to end on one task and two backbones at 1 demo (2 workers), then a rerun that
-    trains nothing and rebuilds the same outputs."""
+def _recipe(overrides: list[str]):
+    """recipes/data_efficiency.py as a module, and its config composed with ``overrides``."""
     import importlib.util
     from pathlib import Path
 
@@ -143,9 +141,16 @@ def test_recipe_runs_cells_in_workers_and_resumes(tmp_path):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     with initialize_config_dir(config_dir=str(recipes / "config"), version_base=None):
-        cfg = compose("data_efficiency", overrides=[
-            f"out={tmp_path}", "tasks=[put-block-in-bowl]", "budgets=[{n_demos: 1, steps: 4, save_every: 2}]",
-            "eval.n_val=2", "eval.n_test=3", "eval.n_train_scenes=1", "workers=2", "train.batch_size=2"])
+        return mod, compose("data_efficiency", overrides=overrides)
+
+
+@pytest.mark.slow
+def test_recipe_runs_cells_in_workers_and_resumes(tmp_path):
+    """The recipe end to end on one task and two backbones at 1 demo (2 workers), then a rerun that
+    trains nothing and rebuilds the same outputs."""
+    mod, cfg = _recipe([
+        f"out={tmp_path}", "tasks=[put-block-in-bowl]", "budgets=[{n_demos: 1, steps: 4, save_every: 2}]",
+        "eval.n_val=2", "eval.n_test=3", "eval.n_train_scenes=1", "workers=2", "train.batch_size=2"])
     res = mod.run(cfg)
     assert sorted(c["backbone"] for c in res["cells"]) == ["pretrained", "scratch"]
     assert all(c["n_episodes"] == 3 and c["checkpoint"] in ("step_000002", "step_000004") for c in res["cells"])
@@ -161,21 +166,11 @@ def test_recipe_runs_cells_in_workers_and_resumes(tmp_path):
 def test_recipe_tests_an_unseen_class_task_with_the_seen_task_s_fine_tuning(tmp_path):
     """packing-objects-inter-seq trains on the seen classes' demonstrations, so its cell reuses the
     packing-objects-seq cell's fine-tuning (the same weights) and chooses and tests its own checkpoint."""
-    import importlib.util
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
-
-    recipes = Path(__file__).resolve().parents[1] / "recipes"
-    spec = importlib.util.spec_from_file_location("data_efficiency_recipe", recipes / "data_efficiency.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     tasks = ["packing-objects-seq", "packing-objects-inter-seq"]
-    with initialize_config_dir(config_dir=str(recipes / "config"), version_base=None):
-        cfg = compose("data_efficiency", overrides=[
-            f"out={tmp_path}", f"tasks=[{','.join(tasks)}]", "~backbones.pretrained",
-            "budgets=[{n_demos: 1, steps: 4, save_every: 2}]", "eval.n_val=2", "eval.n_test=2",
-            "eval.n_train_scenes=1", "workers=2", "train.batch_size=2"])
+    mod, cfg = _recipe([
+        f"out={tmp_path}", f"tasks=[{','.join(tasks)}]", "~backbones.pretrained",
+        "budgets=[{n_demos: 1, steps: 4, save_every: 2}]", "eval.n_val=2", "eval.n_test=2",
+        "eval.n_train_scenes=1", "workers=2", "train.batch_size=2"])
     res = mod.run(cfg)
     rows = {c["task"]: c for c in res["cells"]}
     assert rows[tasks[1]]["trained_in"] == tasks[0] and rows[tasks[0]]["trained_in"] is None
