@@ -73,10 +73,14 @@ def run(cfg: DictConfig) -> dict:
             bar.update()
             outputs(cfg, out)
     else:
+        # a follower waits for its leader when the leader runs now, then goes first: it only evaluates
+        queue = [c for c in cells if lead.get(c) not in cells]
         with ProcessPoolExecutor(int(cfg.workers), mp_context=mp.get_context("spawn")) as pool:
-            # a follower waits for its leader when the leader runs now
-            pending = {pool.submit(run_cell, c, **kw, leader=lead.get(c)): c for c in cells if lead.get(c) not in cells}
-            while pending:
+            pending: dict = {}
+            while queue or pending:
+                while queue and len(pending) < int(cfg.workers):
+                    c = queue.pop(0)
+                    pending[pool.submit(run_cell, c, **kw, leader=lead.get(c))] = c
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for f in done:
                     c = pending.pop(f)
@@ -84,7 +88,7 @@ def run(cfg: DictConfig) -> dict:
                     bar.update()
                     bar.write(f"{c}: test {row['score']:.1f} {row['score_interval']}")
                     outputs(cfg, out)
-                    pending.update({pool.submit(run_cell, g, **kw, leader=c): g for g in cells if lead.get(g) == c})
+                    queue[:0] = [g for g in cells if lead.get(g) == c]
     bar.close()
     res = outputs(cfg, out)
     print((out / "table.md").read_text())
