@@ -9,7 +9,8 @@ Every (demo count, backbone, task) cell fine-tunes on the first n demos of the t
 steps, seed and checkpoints, chooses its checkpoint on ``eval.n_val`` val seeds and reads
 ``eval.n_test`` test seeds once (``lavaman_rl.studies.data_efficiency``). Cells run ``workers`` at a
 time and resume; ``out/results.json``, ``out/table.md`` and ``out/data_efficiency.png`` are rewritten
-after every finished cell.
+after every finished cell. Cells that would train the same network (same demonstrations, e.g. the
+unseen-class task and its seen-class twin) share one fine-tuning run (``shared_trainings``).
 """
 
 from __future__ import annotations
