@@ -112,7 +112,7 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=8)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    auto = "bf16" if cpu_has_bf16() else "fp32"  # what the default, amp=auto, runs here
+    auto = "fp32" if autocast_dtype("auto", torch.device("cpu")) is None else "bf16"  # what amp=auto runs here
     variants = {
         "bf16, backbone trained": (FinetuneConfig(batch_size=args.batch_size, amp="bf16"), "expanded"),
         "fp32, backbone trained": (FinetuneConfig(batch_size=args.batch_size, amp="fp32"), "expanded"),

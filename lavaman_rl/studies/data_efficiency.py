@@ -56,6 +56,11 @@ def cell_dir(root: str | os.PathLike, n_demos: int, backbone: str, task: str) ->
     return Path(root) / f"{n_demos}demos" / backbone / task
 
 
+def _cell_demos(out: Path) -> dict:
+    """A cell's ``demos.json`` (what it trained on), ``{}`` for cells that ran before it was written."""
+    return read_json(out / "demos.json", "cell demonstrations") if (out / "demos.json").is_file() else {}
+
+
 def _training_finished(root, cell: Cell) -> bool:
     ckpts = list_checkpoints(cell_dir(root, cell.n_demos, cell.backbone, cell.task) / "checkpoints")
     return bool(ckpts) and int(ckpts[-1].name[5:]) >= cell.steps
@@ -74,8 +79,7 @@ def shared_trainings(cells: list[Cell], grid: list[Cell], root, demos_root) -> d
         return prints[c.task, c.n_demos]
 
     def recorded(c: Cell) -> str | None:
-        path = cell_dir(root, c.n_demos, c.backbone, c.task) / "demos.json"
-        return read_json(path, "cell demonstrations").get("fingerprint") if path.is_file() else None
+        return _cell_demos(cell_dir(root, c.n_demos, c.backbone, c.task)).get("fingerprint")
 
     groups: dict[tuple, list[Cell]] = {}
     for c in dict.fromkeys([*cells, *grid]):
@@ -140,7 +144,7 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     metas = store.metas()[:cell.n_demos]
     record = {"store": str(store.root), "n_episodes": cell.n_demos, "fingerprint": store.fingerprint(cell.n_demos),
               "seeds": [m.get("seed") for m in metas]}
-    prev = read_json(out / "demos.json", "cell demonstrations") if (out / "demos.json").is_file() else {}
+    prev = _cell_demos(out)
     if leader is not None and _copy_training(cell_dir(root, leader.n_demos, leader.backbone, leader.task), out):
         record["trained_in"] = leader.task
     elif prev.get("fingerprint") == record["fingerprint"] and "trained_in" in prev:
@@ -184,7 +188,7 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
     metrics = read_metrics(out)
     ts_path = out / "train_scenes.json"
     ts = read_json(ts_path, "training-scene results") if ts_path.is_file() else {}
-    demos = read_json(out / "demos.json", "cell demonstrations") if (out / "demos.json").is_file() else {}
+    demos = _cell_demos(out)
     scores = split_episode_scores(out, task)
     if len(scores) != t["n_episodes"]:
         raise ValueError(f"{out}/episodes.jsonl: {len(scores)} test episodes for {task}, results.json says "
