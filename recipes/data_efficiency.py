@@ -4,6 +4,7 @@
     python recipes/data_efficiency.py 'only=[10/*/*]' workers=2
     python recipes/data_efficiency.py '+backbones.no_language=runs/abl_nolang/model'
     python recipes/data_efficiency.py aggregate_only=true      # outputs from the finished cells
+    python recipes/data_efficiency.py aggregate_only=true out=runs/grid 'sources=[runs/a,runs/b]'  # one table of several
 
 Every (demo count, backbone, task) cell fine-tunes on the first n demos of the task with the same
 steps, seed and checkpoints, chooses its checkpoint on ``eval.n_val`` val seeds and reads
@@ -24,8 +25,9 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from lavaman_rl.studies.data_efficiency import (Cell, aggregate, check_targets, read_cell, run_cell, shared_trainings,
-                                               write_outputs)
+from lavaman_rl.atomic import read_json
+from lavaman_rl.studies.data_efficiency import (Cell, aggregate, check_targets, merge, read_cell, run_cell,
+                                               shared_trainings, write_outputs)
 from lavaman_rl.train.configs import register_configs
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
@@ -42,10 +44,14 @@ def cells_of(cfg: DictConfig, restrict: bool = True) -> list[Cell]:
 
 
 def outputs(cfg: DictConfig, out: Path) -> dict:
-    """results.json / table.md / data_efficiency.png from every finished cell of the full grid."""
+    """results.json / table.md / data_efficiency.png from every finished cell of the full grid, merged
+    after the results of ``cfg.sources`` when given (``merge``: a cell here replaces theirs)."""
     rows = [r for b in cfg.budgets for name in cfg.backbones for t in cfg.tasks
             if (r := read_cell(out, int(b.n_demos), name, t)) is not None]
     res = aggregate(rows, list(cfg.tasks))
+    if cfg.sources:  # earlier studies' results, then this one's own cells
+        res = merge({**{str(s): read_json(Path(s) / "results.json", "study results") for s in cfg.sources},
+                     **({str(out): res} if rows else {})})
     res["targets"] = check_targets(res)
     res["config"] = OmegaConf.to_container(cfg)
     write_outputs(res, out)

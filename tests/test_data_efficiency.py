@@ -9,7 +9,8 @@ import torch
 from tensordict import TensorDict
 
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.studies.data_efficiency import Cell, aggregate, cell_dir, check_targets, markdown, read_cell, shared_trainings
+from lavaman_rl.studies.data_efficiency import (Cell, aggregate, cell_dir, check_targets, markdown, merge, read_cell,
+                                               shared_trainings)
 from lavaman_rl.evaluate.tables import average_interval, difference_interval
 
 TASKS = ["put-block-in-bowl", "packing-objects-seq"]
@@ -87,6 +88,27 @@ def test_read_cell_rejects_inconsistent_episode_counts(tmp_path):
     with pytest.raises(ValueError, match="episodes.jsonl"):
         read_cell(tmp_path, 10, "scratch", TASKS[0])
     assert read_cell(tmp_path, 10, "scratch", TASKS[1]) is None
+
+
+def test_merge_keeps_only_the_averages_and_lifts_whose_cells_it_keeps(tmp_path):
+    ten = _study(tmp_path / "a", 0.8, 0.2)  # pretrained and scratch, 10 demos
+    one = _study(tmp_path / "b", 0.6, 0.4, n=1)
+    _write_cell(tmp_path / "c", 10, "scratch", TASKS[0], _rewards(0.9, seed=7))  # a rerun of one 10-demo cell
+    rerun = aggregate([read_cell(tmp_path / "c", 10, "scratch", TASKS[0])], TASKS)
+    res = merge({"a": ten, "b": one, "c": rerun})
+    by = {(c["n_demos"], c["backbone"], c["task"]): c for c in res["cells"]}
+    assert len(by) == len(res["cells"]) == 8
+    assert by[(10, "scratch", TASKS[0])]["source"] == "c" and by[(10, "scratch", TASKS[0])]["score"] == rerun["cells"][0]["score"]
+    assert by[(10, "pretrained", TASKS[0])]["source"] == "a" and by[(1, "scratch", TASKS[1])]["source"] == "b"
+    # the 10-demo pretrained average is still all "a"'s; scratch's now mixes "a" and "c", so it and
+    # every 10-demo lift that reads the replaced cell are gone; the 1-demo study is whole
+    assert res["average"]["10"] == {"pretrained": ten["average"]["10"]["pretrained"]}
+    assert set(res["lift"]["10"]["pretrained"]) == {TASKS[1]}
+    assert res["average"]["1"] == one["average"]["1"] and res["lift"]["1"] == one["lift"]["1"]
+    assert [c["n_demos"] for c in res["cells"]] == [1] * 4 + [10] * 4
+    assert "| source |" in markdown({**res, "targets": check_targets(res)})
+    with pytest.raises(ValueError, match="tasks"):
+        merge({"a": ten, "d": {**one, "tasks": TASKS[:1]}})
 
 
 def test_average_interval_narrows_with_episodes():

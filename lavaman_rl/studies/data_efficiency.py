@@ -35,7 +35,7 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 
-__all__ = ["Cell", "cell_dir", "shared_trainings", "run_cell", "read_cell", "aggregate", "check_targets", "markdown", "plot"]
+__all__ = ["Cell", "cell_dir", "shared_trainings", "run_cell", "read_cell", "aggregate", "merge", "check_targets", "markdown", "plot"]
 
 BASELINE = "scratch"  # the backbone every lift is measured against
 
@@ -237,6 +237,45 @@ def aggregate(rows: list[dict], tasks: list[str]) -> dict:
     return {"tasks": tasks, "cells": cells, "average": average, "lift": lifts}
 
 
+def merge(sources: dict[str, dict]) -> dict:
+    """One study from the results of several (``label -> results.json`` contents, earlier first): the
+    union of their cells, a later source's cell replacing an earlier one's, each cell tagged with its
+    ``source``. Results keep no episode scores, so averages and lifts are not recomputed: one is kept
+    where every cell it was computed from is still that source's (an average mixing two sources has no
+    interval and is left out). Raises ValueError when the sources' task lists differ."""
+    if not sources:
+        raise ValueError("merge: no sources")
+    tasks = next(iter(sources.values()))["tasks"]
+    for label, res in sources.items():
+        if res["tasks"] != tasks:
+            raise ValueError(f"merge: {label} has tasks {res['tasks']}, the first source {tasks}")
+    cells: dict = {}
+    for label, res in sources.items():
+        for c in res["cells"]:
+            cells[(c["n_demos"], c["backbone"], c["task"])] = {**c, "source": label}
+
+    def all_from(label: str, keys: list) -> bool:
+        return all(k in cells and cells[k]["source"] == label for k in keys)
+
+    average: dict = {}
+    lifts: dict = {}
+    for label, res in sources.items():
+        for n, per in res["average"].items():
+            for b, a in per.items():
+                if all_from(label, [(int(n), b, t) for t in tasks]):
+                    average.setdefault(n, {})[b] = a
+        for n, per in res["lift"].items():
+            for b, by_name in per.items():
+                for name, d in by_name.items():
+                    keys = [(int(n), x, t) for x in (b, BASELINE) for t in (tasks if name == "average" else [name])]
+                    if all_from(label, keys):
+                        lifts.setdefault(n, {}).setdefault(b, {})[name] = d
+    backbones = list(dict.fromkeys(k[1] for k in cells))
+    order = sorted(cells, key=lambda k: (k[0], backbones.index(k[1]), tasks.index(k[2])))
+    return {"tasks": tasks, "cells": [cells[k] for k in order], "average": average, "lift": lifts,
+            "sources": list(sources)}
+
+
 @dataclass
 class Target:
     name: str
@@ -293,15 +332,16 @@ def markdown(res: dict) -> str:
             row = [format_score(per[t]["delta"], per[t]["delta_interval"]) if t in per else "—" for t in tasks + ["average"]]
             lines.append(f"| lift {b} − {BASELINE} | " + " | ".join(row) + " |")
         lines.append("")
+    merged = any("source" in c for c in res["cells"])  # a merge of several studies names each cell's
     lines += ["### Memorisation and checkpoint choice", "",
-              "| demos | backbone | task | test | training scenes | final loss | val (n) | checkpoint |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| demos | backbone | task | test | training scenes | final loss | val (n) | checkpoint |"
+              + (" source |" if merged else ""), "|---" * (9 if merged else 8) + "|"]
     for c in res["cells"]:
         ts = "—" if c["train_scenes_score"] is None else f"{c['train_scenes_score']:.1f}"
         fl = "—" if c["final_loss"] is None else f"{c['final_loss']:.2f}"
         val = "—" if c["val_score"] is None else f"{c['val_score']:.1f} ({c['n_val']})"
         lines.append(f"| {c['n_demos']} | {c['backbone']} | {c['task']} | {c['score']:.1f} | {ts} | {fl} | {val} | "
-                     f"{c['checkpoint']} |")
+                     f"{c['checkpoint']} |" + (f" {c.get('source', '—')} |" if merged else ""))
     lines += ["", "### Targets", "", "| target | met | measured |", "|---|---|---|"]
     for t in res.get("targets", []):
         met = "not measured" if t["met"] is None else ("yes" if t["met"] else "no")

@@ -20,6 +20,7 @@ budgets:                       # in run order; the same steps and checkpoints fo
   - {n_demos: 100, steps: 1200, save_every: 300}
 only: null                     # list of "<n>/<backbone>/<task>" patterns (fnmatch) restricting the cells run
 aggregate_only: false          # skip training; rebuild the outputs from the finished cells
+sources: null                  # results directories of earlier studies merged before this one's cells (one table, one plot)
 workers: 2                     # cells fine-tuned at once (processes)
 threads: 1                     # torch threads per worker
 model:
