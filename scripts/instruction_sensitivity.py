@@ -39,6 +39,14 @@ def scenes(task: str, split: str, n: int) -> list:
     return out
 
 
+def instructions(obs: list) -> list[str]:
+    """The instruction of every scene, as plain text."""
+    from lavaman_rl import keys
+    from lavaman_rl.text import plain_text
+
+    return [plain_text(td.get(keys.INSTRUCTION)) for td in obs]
+
+
 def swapped_instructions(instructions: list[str]) -> list[str]:
     """For scene i, the instruction of the next scene (cyclically) whose instruction differs from i's."""
     n = len(instructions)
@@ -51,15 +59,11 @@ def swapped_instructions(instructions: list[str]) -> list[str]:
     return out
 
 
-def pick_shift(run: Path, obs: list, others: list[str]) -> torch.Tensor:
-    """``[N]`` distance (m) between the picks under each scene's own and swapped instruction."""
+def pick_shift(policy, obs: list, others: list[str]) -> torch.Tensor:
+    """``[N]`` distance (m) between the picks of ``policy`` (a TensorDict module writing
+    ``ACTION_PICK``) under each scene's own and swapped instruction."""
     from lavaman_rl import keys
-    from lavaman_rl.atomic import read_json
-    from lavaman_rl.modules.heads.affordance import load_affordance
-    from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 
-    ckpt = read_json(run / "results.json", "cell results")["checkpoint"]
-    policy = AffordancePolicy(load_affordance(run / "checkpoints" / ckpt))
     shifts = []
     for td, other in zip(obs, others):
         own = policy(td.clone()).get(keys.ACTION_PICK)[..., :2]
@@ -70,8 +74,17 @@ def pick_shift(run: Path, obs: list, others: list[str]) -> torch.Tensor:
     return torch.stack(shifts)
 
 
+def chosen_policy(run: Path):
+    """The affordance policy of the checkpoint a run's ``results.json`` chose."""
+    from lavaman_rl.atomic import read_json
+    from lavaman_rl.modules.heads.affordance import load_affordance
+    from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
+
+    ckpt = read_json(run / "results.json", "cell results")["checkpoint"]
+    return AffordancePolicy(load_affordance(run / "checkpoints" / ckpt))
+
+
 def main() -> None:
-    from lavaman_rl import keys
     from lavaman_rl.evaluate.tables import bootstrap_interval
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -84,10 +97,10 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     obs = scenes(args.task, args.split, args.n)
-    others = swapped_instructions([str(td.get(keys.INSTRUCTION)) for td in obs])
+    others = swapped_instructions(instructions(obs))
     print(f"{args.task} [{args.split}], {len(obs)} scenes, pick moved > {args.moved} m when the instruction is swapped")
     for run in args.runs:
-        shift = pick_shift(run, obs, others)
+        shift = pick_shift(chosen_policy(run), obs, others)
         moved = (shift > args.moved).float().mul(100).tolist()
         lo, hi = bootstrap_interval(moved)
         print(f"{run}: moved {sum(moved) / len(moved):.1f} % [{lo:.1f}, {hi:.1f}], mean shift {shift.mean():.3f} m")

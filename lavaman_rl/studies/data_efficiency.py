@@ -332,7 +332,7 @@ def markdown(res: dict) -> str:
             row = [format_score(per[t]["delta"], per[t]["delta_interval"]) if t in per else "—" for t in tasks + ["average"]]
             lines.append(f"| lift {b} − {BASELINE} | " + " | ".join(row) + " |")
         lines.append("")
-    merged = any("source" in c for c in res["cells"])  # a merge of several studies names each cell's
+    merged = any("source" in c for c in res["cells"])  # merged results name the source of every cell
     lines += ["### Memorisation and checkpoint choice", "",
               "| demos | backbone | task | test | training scenes | final loss | val (n) | checkpoint |"
               + (" source |" if merged else ""), "|---" * (9 if merged else 8) + "|"]
