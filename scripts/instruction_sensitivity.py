@@ -47,12 +47,12 @@ def instructions(obs: list) -> list[str]:
     return [plain_text(td.get(keys.INSTRUCTION)) for td in obs]
 
 
-def swapped_instructions(instructions: list[str]) -> list[str]:
+def swapped_instructions(texts: list[str]) -> list[str]:
     """For scene i, the instruction of the next scene (cyclically) whose instruction differs from i's."""
-    n = len(instructions)
+    n = len(texts)
     out = []
-    for i, own in enumerate(instructions):
-        other = next((instructions[(i + k) % n] for k in range(1, n) if instructions[(i + k) % n] != own), None)
+    for i, own in enumerate(texts):
+        other = next((texts[(i + k) % n] for k in range(1, n) if texts[(i + k) % n] != own), None)
         if other is None:
             raise ValueError("every scene has the same instruction; nothing to swap")
         out.append(other)
