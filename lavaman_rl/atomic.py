@@ -53,11 +53,17 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 100) -> Path:
     return written
 
 
-def read_json(path: str | os.PathLike, what: str = "JSON file"):
+_REQUIRED = object()
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file", missing=_REQUIRED):
     """Parsed JSON of ``path``; ``FileNotFoundError`` / ``ValueError`` naming the file (and ``what``
-    it should hold) when it is missing, unreadable or not valid JSON."""
+    it should hold) when it is missing, unreadable or not valid JSON. ``missing``: the value returned
+    instead of raising when the file does not exist (a corrupt file still raises)."""
     path = Path(path)
     if not path.is_file():
+        if missing is not _REQUIRED:
+            return missing
         raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
     try:
         return json.loads(path.read_text())

@@ -24,10 +24,11 @@ def scenes(task: str, split: str, n: int) -> list:
     """The first ``n`` buildable scenes of ``split``: reset observations (unbatched TensorDicts)."""
     from lavaman_rl.data.seeds import split_seeds
     from lavaman_rl.envs.tabletop import SceneBuildError, TabletopEnv
+    from lavaman_rl.evaluate.tabletop import MAX_UNBUILDABLE
 
     env = TabletopEnv(task=task, split=split)
     out = []
-    for seed in split_seeds(split, 2 * n + 20):
+    for seed in split_seeds(split, 2 * n + MAX_UNBUILDABLE):  # the seeds the evaluation harness tries
         env.set_seed(seed)
         try:
             out.append(env.reset())

@@ -2,7 +2,7 @@
 
 import pytest
 
-from lavaman_rl.atomic import atomic_write, atomic_write_text, save_figure
+from lavaman_rl.atomic import atomic_write, atomic_write_text, read_json, save_figure
 
 
 def test_failed_write_keeps_the_old_file(tmp_path):
@@ -57,3 +57,16 @@ def test_written_file_has_a_new_files_permissions(tmp_path):
 
     weights = atomic_write(tmp_path / "model.safetensors", lambda tmp: save_file({"w": torch.zeros(2)}, tmp))
     assert stat.S_IMODE(weights.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode)
+
+
+def test_read_json_returns_missing_only_for_an_absent_file(tmp_path):
+    path = tmp_path / "val.json"
+    assert read_json(path, "val results", missing={}) == {}
+    assert read_json(path, missing=None) is None
+    with pytest.raises(FileNotFoundError, match="val results"):
+        read_json(path, "val results")
+    path.write_text('{"a": ')
+    with pytest.raises(ValueError, match="corrupt"):
+        read_json(path, "val results", missing={})  # a corrupt file is never taken for a missing one
+    atomic_write_text(path, '{"a": 1}')
+    assert read_json(path, missing={}) == {"a": 1}

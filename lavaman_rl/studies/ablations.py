@@ -385,7 +385,7 @@ def run_variant(v: Variant, pcfg, study: Study, resolved: dict | None = None) ->
 def read_variant(out: str | os.PathLike, name: str) -> dict | None:
     """A finished variant's ``result.json`` (None when absent)."""
     path = Path(out) / "variants" / name / "result.json"
-    return read_json(path, "variant result") if path.is_file() else None
+    return read_json(path, "variant result", missing=None)
 
 
 # ---------------------------------------------------------------------------------------------

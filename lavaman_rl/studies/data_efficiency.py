@@ -58,7 +58,7 @@ def cell_dir(root: str | os.PathLike, n_demos: int, backbone: str, task: str) ->
 
 def _cell_demos(out: Path) -> dict:
     """A cell's ``demos.json`` (what it trained on), ``{}`` for cells that ran before it was written."""
-    return read_json(out / "demos.json", "cell demonstrations") if (out / "demos.json").is_file() else {}
+    return read_json(out / "demos.json", "cell demonstrations", missing={})
 
 
 def _training_finished(root, cell: Cell) -> bool:
@@ -159,7 +159,7 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     )
     n_train = min(cell.n_demos, n_train_scenes)
     path = out / "train_scenes.json"
-    old = read_json(path, "training-scene results") if path.is_file() else {}
+    old = read_json(path, "training-scene results", missing={})
     if n_train > 0 and (old.get("checkpoint") != res["checkpoint"] or "seeds" not in old
                         or old.get(cell.task, {}).get("n_episodes") != n_train):
         seeds = [int(m["seed"]) for m in metas[:n_train]]
@@ -183,11 +183,10 @@ def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -
     if task not in res:
         raise ValueError(f"{res_path}: no entry for task {task!r}")
     t = res[task]
-    val = read_json(out / "val.json", "val results") if (out / "val.json").is_file() else {}
+    val = read_json(out / "val.json", "val results", missing={})
     ckpt = res.get("checkpoint")
     metrics = read_metrics(out)
-    ts_path = out / "train_scenes.json"
-    ts = read_json(ts_path, "training-scene results") if ts_path.is_file() else {}
+    ts = read_json(out / "train_scenes.json", "training-scene results", missing={})
     demos = _cell_demos(out)
     scores = split_episode_scores(out, task)
     if len(scores) != t["n_episodes"]:
