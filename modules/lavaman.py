@@ -51,6 +51,9 @@ class LavaManConfig:
     text_dim: int = 0  # filled from the text encoder
     mask_ratio: float = 0.95  # hidden fraction of goal patches (paper Fig. 6b: 0.95 is best)
     mask_start_ratio: float = 0.0  # > 0: mask the start image too (ablation "w/o asym. mask")
+    # hidden goal patches: "round" = round(mask_ratio * N); "reference" = N - int(N * (1 - mask_ratio)),
+    # the reference code's count (187 of 196 at 0.95 where "round" hides 186; modules/masking.py)
+    mask_rule: str = "round"
     fusion: bool = True  # False: no fusion blocks; text becomes decoder cross-attention memory
     pixel_norm: str = "imagenet"  # "imagenet", "centered" or "clip", see modules.pixels
     norm_pix_loss: bool = False  # per-patch normalised regression targets
@@ -132,7 +135,7 @@ PRESETS: dict[str, dict] = {
                 **REFERENCE_BLOCKS, fusion_mlp_ratio=4.0),
     # the reference implementation's registered `mae_fuse`, block for block (docs/model.md)
     "ref": dict(width=768, depth=6, heads=12, fusion_depth=6, decoder_width=512, decoder_depth=4, decoder_heads=8,
-                **REFERENCE_BLOCKS, fusion_mlp_ratio=0.0, shuffle_start=True),
+                **REFERENCE_BLOCKS, fusion_mlp_ratio=0.0, shuffle_start=True, mask_rule="reference"),
 }
 
 
@@ -170,7 +173,7 @@ def build_lavaman(config: LavaManConfig, text: TextEncoder) -> LavaMan:
     config.text_dim = int(text.dim)
     config.validate()
     grid = config.grid
-    masker = GoalMasker(config.patch_size, config.mask_ratio, config.mask_start_ratio)
+    masker = GoalMasker(config.patch_size, config.mask_ratio, config.mask_start_ratio, mask_rule=config.mask_rule)
     encoder = SiameseViT(config.patch_size, config.width, config.depth, config.heads, config.mlp_ratio,
                          grid, config.pixel_norm, config.cls_token, config.pos_col_first)
     fusion = _build_fusion(config)

@@ -16,18 +16,27 @@ from lavaman_rl import keys
 from .vit import grid_of
 
 
-def hidden_count(ratio: float, n: int) -> int:
-    """Number of hidden patches: ``round(ratio * n)`` (half rounds up)."""
-    return int(math.floor(ratio * n + 0.5))
+MASK_RULES = ("round", "reference")
+
+
+def hidden_count(ratio: float, n: int, rule: str = "round") -> int:
+    """Number of hidden patches of ``n`` at ``ratio``: ``"round"`` hides ``round(ratio * n)`` (half
+    rounds up; the project's presets); ``"reference"`` keeps ``int(n * (1 - ratio))`` visible, as the
+    reference code does (196 patches at 0.95: 187 hidden, where ``"round"`` hides 186)."""
+    if rule == "round":
+        return int(math.floor(ratio * n + 0.5))
+    if rule == "reference":
+        return n - int(n * (1 - ratio))
+    raise ValueError(f"mask rule: expected one of {MASK_RULES}, got {rule!r}")
 
 
 def sample_mask(batch: int, n: int, ratio: float, generator: torch.Generator | None = None,
-                device: torch.device | str | None = None) -> torch.Tensor:
-    """Bool ``[batch, n]`` with exactly ``round(ratio*n)`` True (hidden) entries per row, chosen
-    uniformly at random; the same generator state gives the same mask."""
+                device: torch.device | str | None = None, rule: str = "round") -> torch.Tensor:
+    """Bool ``[batch, n]`` with exactly ``hidden_count(ratio, n, rule)`` True (hidden) entries per row,
+    chosen uniformly at random; the same generator state gives the same mask."""
     if not 0.0 <= float(ratio) <= 1.0:
         raise ValueError(f"mask ratio must be in [0, 1], got {ratio}")
-    k = hidden_count(float(ratio), n)
+    k = hidden_count(float(ratio), n, rule)
     gen_device = generator.device if generator is not None else device
     noise = torch.rand(batch, n, generator=generator, device=gen_device)
     idx = noise.argsort(dim=1)[:, :k]
@@ -41,7 +50,8 @@ class GoalMasker(TensorDictModuleBase):
 
     * ``GOAL_HIDDEN`` already in the input: validated and kept (not resampled).
     * no ``GOAL_IMAGE``: fully masked (inference).
-    * otherwise: ``round(mask_ratio * N)`` hidden per row, drawn from ``generator`` when set.
+    * otherwise: ``hidden_count(mask_ratio, N, mask_rule)`` hidden per row, drawn from ``generator``
+      when set.
 
     ``mask_start_ratio > 0`` (ablation "no asymmetric masking", paper Fig. 6a) also writes
     ``START_HIDDEN`` with that ratio, only when a goal image is present (pre-training).
@@ -51,10 +61,12 @@ class GoalMasker(TensorDictModuleBase):
     out_keys = [keys.GOAL_HIDDEN, keys.START_HIDDEN]
 
     def __init__(self, patch: int, mask_ratio: float = 0.95, mask_start_ratio: float = 0.0,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, mask_rule: str = "round"):
         super().__init__()
+        hidden_count(mask_ratio, 1, mask_rule)  # validates the rule
         self.patch = patch
         self.mask_ratio = mask_ratio
+        self.mask_rule = mask_rule
         self.mask_start_ratio = mask_start_ratio
         self.generator = generator
 
@@ -72,7 +84,7 @@ class GoalMasker(TensorDictModuleBase):
         elif not has_goal:
             mask = torch.ones(b, n, dtype=torch.bool, device=dev)
         else:
-            mask = sample_mask(b, n, self.mask_ratio, self.generator, dev)
+            mask = sample_mask(b, n, self.mask_ratio, self.generator, dev, self.mask_rule)
         td.set(keys.GOAL_HIDDEN, mask)
         if self.mask_start_ratio > 0 and has_goal and keys.START_HIDDEN not in td.keys(include_nested=True):
             if self.mask_start_ratio >= 1.0:

@@ -206,11 +206,40 @@ def _listing(keys: list[str], n: int = 8) -> str:
     return ", ".join(keys[:n]) + (f", ... ({len(keys)} in all)" if len(keys) > n else "")
 
 
-def load_reference_state(model: LavaMan, state: dict[str, torch.Tensor]) -> ReferenceReport:
+def verify_text_tower(model: LavaMan, state: dict[str, torch.Tensor]) -> None:
+    """Compare the checkpoint's text-tower tensors (``clip_text.*``) with the tower ``model``'s text
+    encoder loaded (its ``tower``, a ``CLIPTextModel``); ``ValueError`` naming the first tensor that is
+    absent from the tower, has another shape or other values, or when the encoder has no tower."""
+    names = [k for k in state if k.startswith(TEXT_TOWER_PREFIX)]
+    if not names:
+        return
+    text = model.module[0]
+    tower = getattr(text, "tower", None)
+    if tower is None:
+        raise ValueError(f"the checkpoint holds {len(names)} text-tower tensors ({names[0]}, ...) but the model's text "
+                         f"encoder {getattr(text, 'spec', type(text).__name__)!r} has no tower to compare them with; "
+                         "load CLIP text (text_encoder='clip:<dir>') or pass check_text_tower=False")
+    mine = {**dict(tower.named_buffers()), **tower.state_dict()}
+    for key in names:
+        sub = key[len(TEXT_TOWER_PREFIX):]
+        if sub not in mine:
+            raise ValueError(f"text tower: {key} has no counterpart in the loaded {type(tower).__name__}")
+        a, b = mine[sub], state[key]
+        if tuple(a.shape) != tuple(b.shape):
+            raise ValueError(f"text tower: {key} {tuple(b.shape)} differs in shape from the loaded tower's {tuple(a.shape)}")
+        if not torch.allclose(a.float(), b.float(), rtol=1e-5, atol=1e-6):
+            diff = float((a.float() - b.float()).abs().max())
+            raise ValueError(f"text tower: {key} differs from the loaded tower (max |difference| {diff:.3g}): the "
+                             "checkpoint was trained with other text weights than the ones loaded")
+
+
+def load_reference_state(model: LavaMan, state: dict[str, torch.Tensor],
+                         check_text_tower: bool = True) -> ReferenceReport:
     """Copies a reference ``mae_fuse`` state dict into ``model`` (built with the ``ref`` preset) in
     place. Raises ``ValueError`` naming every key that has no place in the manifest, every shape
     that differs, every manifest key the state dict lacks and every parameter of ``model`` left
-    unset."""
+    unset; and, unless ``check_text_tower=False``, the first text-tower tensor that differs from the
+    tower the model loaded (:func:`verify_text_tower`)."""
     manifest = reference_manifest(model.config)
     report = ReferenceReport()
     unknown, shapes = [], []
@@ -254,19 +283,23 @@ def load_reference_state(model: LavaMan, state: dict[str, torch.Tensor]) -> Refe
     unset = [k for k in ours if k not in filled or filled[k] != expected[k]]
     if unset:
         raise ValueError(f"the checkpoint leaves these parameters of the model unset: {_listing(unset)}")
+    if check_text_tower:
+        verify_text_tower(model, state)
     model.load_state_dict(new, strict=False)
     return report
 
 
 def load_reference_checkpoint(path: str | os.PathLike, model: LavaMan | None = None,
                               text_encoder: str | TextEncoder = "clip", image_size: tuple[int, int] = (224, 224),
-                              trusted: bool = False) -> tuple[LavaMan, ReferenceReport]:
+                              trusted: bool = False, check_text_tower: bool = True) -> tuple[LavaMan, ReferenceReport]:
     """A checkpoint written by the reference code → ``(model, report)``.
 
     ``model``: a model built with the ``ref`` preset to load into; by default one is built with
     ``make_lavaman("ref", text_encoder, image_size)`` (the reference pre-trains at 224×224 with CLIP
-    ViT-B/32 text). See :func:`load_reference_state` for the checks and :class:`ReferenceReport`."""
+    ViT-B/32 text). See :func:`load_reference_state` for the checks and :class:`ReferenceReport`;
+    ``check_text_tower=False`` skips comparing the checkpoint's ``clip_text.*`` tensors with the
+    loaded tower."""
     state = read_reference_state(path, trusted)
     if model is None:
         model = make_lavaman("ref", text_encoder=text_encoder, image_size=image_size)
-    return model, load_reference_state(model, state)
+    return model, load_reference_state(model, state, check_text_tower)

@@ -18,7 +18,6 @@ oracle_success_rate, seconds}.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import time
@@ -29,7 +28,7 @@ import torch
 from omegaconf import DictConfig
 
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, first_seed
+from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, split_seed_range
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, Quota, fill_quotas
 from lavaman_rl.data.seeded_demos import tabletop_demo_task
@@ -64,7 +63,7 @@ def generate(task: str, split: str, n: int, out: str | os.PathLike, *, mode: str
     attempts = _read_attempts(attempts_path)
     done = set(attempts) | store.seeds()
     t0 = time.time()
-    untried = (s for s in itertools.count(first_seed(split), 2) if s not in done)
+    untried = (s for s in split_seed_range(split) if s not in done)
 
     def log(_key, records):
         with open(attempts_path, "a") as f:

@@ -22,7 +22,6 @@ run (episodes in seed order), so they always match the demonstrations on disk.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import shutil
@@ -34,7 +33,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.data.seeds import first_seed
+from lavaman_rl.data.seeds import split_seed_range
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, Quota, fill_quotas
 from lavaman_rl.data.pairs import PairWriter
@@ -61,7 +60,7 @@ def generate_tasks(tasks, split: str, n: int, out: Path, executor: Executor, see
         store = DemoStore(out / task)
         logs[task] = _attempts(out / task / "attempts.jsonl")
         done = store.seeds() | set(logs[task])
-        untried = (s for s in itertools.count(first_seed(split), 2) if s not in done)
+        untried = (s for s in split_seed_range(split) if s not in done)
         quotas[task] = Quota((str(out / task), task, split, library), untried, n - len(store), 4 * n + 10)
 
     def log(task, records):

@@ -42,15 +42,16 @@ def simulator_pairs(cfg: DictConfig, out: Path) -> dict[str, Path]:
     ``data.generate.heldout_inter`` names tasks, ``pairs_heldout_inter`` (OOPP held-out classes).
     Returns ``{set name: pair root}``."""
     g = cfg.data.generate
-    sets = {"train": (g.train, g.seed, "train"), "heldout": (g.heldout, g.heldout_seed, "val")}
+    sets = {"train": (g.train, g.seed, "train", "pretrain"),
+            "heldout": (g.heldout, g.heldout_seed, "val", "pretext_heldout")}
     if g.get("heldout_inter"):
-        sets["heldout_inter"] = (g.heldout_inter, g.heldout_seed, "val")
+        sets["heldout_inter"] = (g.heldout_inter, g.heldout_seed, "val", "pretext_heldout")
     data = out / "data"
     reports, roots = {}, {}
-    for name, (tasks, seed, split) in sets.items():
+    for name, (tasks, seed, split, purpose) in sets.items():
         roots[name] = data / f"pairs_{name}"
         reports[name] = generate_sim_pairs(roots[name], data / f"demos_{name}", OmegaConf.to_container(tasks, resolve=True),
-                                           seed=seed, split=split, executor=Executor.from_cfg(g),
+                                           seed=seed, split=split, purpose=purpose, executor=Executor.from_cfg(g),
                                            seeds_per_task=int(g.get("seeds_per_task", 25)))
     totals = {k: PairDataset(r).summary() for k, r in roots.items()}
     atomic_write_text(data / "generation.json", json.dumps({"this_call": reports, "pairs_per_source": totals}, indent=1))

@@ -3,6 +3,7 @@
 import json
 import random
 
+import numpy as np
 import pytest
 
 import torch
@@ -119,6 +120,16 @@ def test_average_interval_narrows_with_episodes():
     assert w_many < 0.5 * w_few
     lo, hi = difference_interval([[100.0] * 30], [[0.0] * 30])
     assert lo == hi == 100.0
+
+
+def test_difference_interval_pairs_the_episodes():
+    """Two methods that differ by 10 points on every scene, scenes of very different difficulty: paired,
+    the difference is exact; resampled independently it would be as wide as the scenes' spread."""
+    scenes = [float(x) for x in np.random.default_rng(0).uniform(0, 90, 60)]
+    lo, hi = difference_interval([[s + 10 for s in scenes]], [scenes])
+    assert lo == pytest.approx(10.0) and hi == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="paired episodes"):
+        difference_interval([[1.0, 2.0]], [[1.0]])
 
 
 def _store(root, task, seeds, offset=0.0):

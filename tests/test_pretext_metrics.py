@@ -87,6 +87,28 @@ def test_oracle_beats_copy_start_and_localises(moved_pairs, tmp_path):
     assert (tmp_path / "oracle" / "grid.png").is_file() and (tmp_path / "oracle" / "pretext.rrd").is_file()
 
 
+def test_negative_controls_fail_the_target_the_oracle_meets(moved_pairs):
+    """Blurring, averaging or shifting the start cannot imagine where the block goes: on the same pairs
+    and masks every control misses the changed-patch targets that the oracle meets."""
+    ds = PairDataset(moved_pairs)
+    res = pretext.evaluate_pretext(OracleModel(), ds, None, batch_size=4, seed=0)
+    assert res["targets"]["model"]
+    assert res["targets"]["controls_fail"] == {n: True for n in pretext.CONTROLS}
+    for n in pretext.CONTROLS:  # scored like the model: on every hidden patch and on the changed ones
+        assert res[f"changed_{n}_mse"] > res["changed_model_mse"] and res[f"{n}_mse"] > 0
+    assert res["targets"]["whole_hidden_no_worse_than_copy_start"]
+
+
+def test_control_images_do_what_they_say():
+    img = torch.zeros(1, 3, 16, 16, dtype=torch.uint8)
+    img[..., 8:, 8:] = 200
+    c = pretext.control_images(img)
+    assert torch.all(c["mean_colour"] == 50)  # a quarter of the image at 200
+    assert c["shifted_start"][0, 0, 8 + pretext.SHIFT_PX, 8 + pretext.SHIFT_PX] == 200
+    assert c["shifted_start"][0, 0, 8, 8] == 0  # the bright corner moved right and down
+    assert 0 < int(c["blurred_start"][0, 0, 8, 8]) < 200  # the edge is smeared
+
+
 def test_precision_at_k_against_hand_count():
     score = torch.tensor([[0.9, 0.1, 0.8, 0.0], [0.0, 0.5, 0.4, 0.3]])
     truth = torch.tensor([[True, False, False, True], [False, False, False, False]])
@@ -127,7 +149,8 @@ def test_shipped_weights_load_by_name_and_imagine(tmp_path, name):
     assert all(torch.equal(state[k], v) for k, v in stored.items())
     with pytest.raises(FileNotFoundError, match="shipped model name"):
         load_lavaman("no-such-model")
-    generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 12}, seed=100000, split="val")
+    generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 12}, seed=100000, split="val",
+                       purpose="pretext_heldout")
     ds = PairDataset(tmp_path / "pairs", image_size=tuple(model.config.image_size))
     res = pretext.evaluate_pretext(model, ds, None, batch_size=8, seed=0)
     assert res["n_pairs_with_change"] >= 10

@@ -160,14 +160,16 @@ def test_sim_pairs_resumable(tmp_path):
     from lavaman_rl.data.pairs import PairDataset
     from lavaman_rl.train.sim_pairs import generate_sim_pairs
 
-    rep = generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 2}, seed=0)
+    rep = generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 2})
     n = rep["put-block-in-bowl"]["new_pairs"]
+    record = json.loads((tmp_path / "pairs" / "seeds.json").read_text())  # which seeds the root holds
+    assert record["purpose"] == "pretrain" and record["tasks"]["put-block-in-bowl"]["spans"] == [[1_000_000, 1_000_001]]
     ds = PairDataset(tmp_path / "pairs")
     assert n >= 2 and len(ds) == n and ds.summary() == {"tabletop": n}
     x = ds[0]
     assert x["observation", "image"].shape == (3, 320, 160) and bool(x["has_pick"])
     assert "bowl" in ds.instruction(0)
-    again = generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 2}, seed=0)
+    again = generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 2})
     assert again["put-block-in-bowl"]["new_pairs"] == 0 and len(PairDataset(tmp_path / "pairs")) == n
 
 

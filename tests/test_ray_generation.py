@@ -182,7 +182,8 @@ def test_ray_pairs_equal_local_and_rerun_adds_nothing(ray_local, tmp_path):
     assert pair_rows(tmp_path / "r" / "pairs") == pair_rows(tmp_path / "l" / "pairs")
     origins = shard_origins(tmp_path / "r" / "pairs")
     converted = sorted((o["task"], s) for o in origins for s in o["seeds"])
-    assert converted == sorted((t, s) for t, n in episodes.items() for s in range(n))  # each episode once
+    first = 1_000_000  # generate_sim_pairs' default: the first pretraining seed
+    assert converted == sorted((t, s) for t, n in episodes.items() for s in range(first, first + n))  # each episode once
     again = generate_sim_pairs(tmp_path / "r" / "pairs", tmp_path / "r" / "demos", episodes, executor=ray_ex,
                                seeds_per_task=1)
     assert all(r["new_pairs"] == 0 for r in again.values())

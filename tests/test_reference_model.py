@@ -145,7 +145,7 @@ def test_ref_forward_and_every_parameter_gets_a_gradient():
     assert td.get(keys.START_CLS).shape == (1, 1, d) and td.get(keys.FUSED_CLS).shape == (1, 1, d)
     assert td.get(keys.FUSED).shape == (1, n, d) and td.get(keys.FUSED_TEXT).shape == (1, 77, 512)
     assert td.get(keys.DECODED).shape == (1, n, 512) and td.get(keys.GOAL_PRED).shape == (1, 3, 64, 64)
-    assert td.get(keys.GOAL_HIDDEN).sum() == 15
+    assert td.get(keys.GOAL_HIDDEN).sum() == 16  # the reference keeps int(16 * 0.05) = 0 goal patches visible
     model.train()
     model.loss(batch(1, 64, 64)).backward()
     idle = [name for name, p in model.named_parameters() if p.requires_grad and (p.grad is None or not p.grad.any())]
@@ -303,9 +303,49 @@ def _reference_state(model, seed=0):
     return state
 
 
-def _small_ref():
+class TowerText(FixedText):
+    """FixedText with a stand-in CLIP tower holding the one text tensor ``_reference_state`` writes."""
+
+    def __init__(self, dim: int):
+        super().__init__(dim)
+        self.tower = torch.nn.Module()
+        self.tower.text_model = torch.nn.Module()
+        self.tower.text_model.final_layer_norm = torch.nn.LayerNorm(dim)  # weight: ones, as in the checkpoint
+
+
+def _small_ref(text=None):
     torch.manual_seed(0)
-    return make_lavaman("ref", text_encoder=FixedText(32), image_size=(64, 32), **SMALL)
+    return make_lavaman("ref", text_encoder=text or TowerText(32), image_size=(64, 32), **SMALL)
+
+
+def test_ref_hides_the_reference_count_of_goal_patches():
+    """The reference keeps int(N (1 - r)) goal patches visible: 187 of 196 hidden at 0.95 (224 x 224),
+    where the project's own rule (the tiny presets, the shipped weights) hides round(r N) = 186."""
+    from lavaman_rl.modules import hidden_count
+
+    assert hidden_count(0.95, 196, "reference") == 187 and hidden_count(0.95, 196) == 186
+    assert hidden_count(0.95, 200, "reference") == hidden_count(0.95, 200) == 190
+    assert [hidden_count(r, 196, "reference") for r in (0.75, 0.9)] == [196 - int(196 * 0.25), 196 - int(196 * (1 - 0.9))]
+    m = make_lavaman("ref", text_encoder=FixedText(32), image_size=(224, 224), width=32, depth=1, heads=2,
+                     fusion_depth=1, decoder_width=32, decoder_depth=1, decoder_heads=2)
+    td = m.module[1](batch(2, 224, 224))  # the masker alone
+    assert td.get(keys.GOAL_HIDDEN).sum(1).tolist() == [187, 187]
+    assert make_lavaman("tiny", text_encoder=FixedText(32), image_size=(224, 224)).masker.mask_rule == "round"
+
+
+def test_text_tower_of_the_checkpoint_is_checked(tmp_path):
+    model = _small_ref()
+    state = _reference_state(model)
+    torch.save(state, tmp_path / "c.pth")
+    load_reference_checkpoint(tmp_path / "c.pth", model=model)  # the same tower: loads
+    other = dict(state)
+    other["clip_text.text_model.final_layer_norm.weight"] = torch.full((32,), 2.0)
+    torch.save(other, tmp_path / "o.pth")
+    with pytest.raises(ValueError, match=r"clip_text\.text_model\.final_layer_norm\.weight differs from the loaded tower"):
+        load_reference_checkpoint(tmp_path / "o.pth", model=model)
+    load_reference_checkpoint(tmp_path / "o.pth", model=model, check_text_tower=False)  # opted out
+    with pytest.raises(ValueError, match="has no tower to compare"):
+        load_reference_checkpoint(tmp_path / "c.pth", model=_small_ref(FixedText(32)))
 
 
 @pytest.mark.parametrize("wrapped", [True, False])

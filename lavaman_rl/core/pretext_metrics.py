@@ -19,6 +19,12 @@ Metrics, per prediction:
   number of truly changed hidden patches; averaged over pairs with k > 0. ``loc_chance`` is the
   expected precision of a random ranking (k / hidden patches, averaged the same way).
 
+Negative controls (``CONTROLS``), scored with the same metrics: ``blurred_start``, ``mean_colour``,
+``shifted_start``: predictions from the start image alone. ``targets`` says whether the model meets
+the changed-patch targets (``TARGET_GAIN_VS_COPY_START`` below copy-start and
+``TARGET_GAIN_VS_SHUFFLED`` below the shuffled instruction), that every control fails them, and
+whether the whole-hidden-patch MSE is no worse than copy-start's.
+
 ``changed_gain_vs_copy_start`` = 1 − changed_model / changed_copy_start and
 ``changed_gain_vs_shuffled`` = 1 − changed_model / changed_shuffled_instruction, each with a 95 %
 bootstrap interval over pairs (``*_ci95``); ``by_source`` repeats the changed-patch numbers per pair
@@ -48,10 +54,40 @@ import torch
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.data.pairs import PairDataset, collate_pairs, make_batch
-from lavaman_rl.modules import changed_patches, sample_mask
+from lavaman_rl.modules import CHANGE_THRESHOLD, changed_patches, sample_mask
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 
 PREDICTIONS = ("model", "copy_start", "shuffled_instruction", "empty_instruction")
+# negative controls: predictions made from the start image alone, which cannot imagine the change; the
+# changed-patch target must be out of their reach, or the metric does not measure imagination
+CONTROLS = ("blurred_start", "mean_colour", "shifted_start")
+# the targets a model's changed-patch error must meet (fractions below copy-start / below shuffled instruction)
+TARGET_GAIN_VS_COPY_START = 0.30
+TARGET_GAIN_VS_SHUFFLED = 0.15
+BLUR_KERNEL = 9  # px, box blur of ``blurred_start``
+SHIFT_PX = 4  # px, right and down, of ``shifted_start`` (edges replicated)
+
+
+def control_images(start: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The negative controls of uint8 start images ``[B, 3, H, W]`` (each uint8 ``[B, 3, H, W]``):
+    ``blurred_start`` (a ``BLUR_KERNEL`` px box blur), ``mean_colour`` (every pixel the image's mean
+    colour) and ``shifted_start`` (moved ``SHIFT_PX`` px right and down, edges replicated)."""
+    x = start.float()
+    k = BLUR_KERNEL
+    blurred = torch.nn.functional.avg_pool2d(torch.nn.functional.pad(x, [k // 2] * 4, mode="replicate"), k, stride=1)
+    mean = x.mean((2, 3), keepdim=True).expand_as(x)
+    h, w = x.shape[-2:]
+    shifted = torch.nn.functional.pad(x, [SHIFT_PX, 0, SHIFT_PX, 0], mode="replicate")[..., :h, :w]
+    return {n: t.round().clamp(0, 255).to(torch.uint8) for n, t in
+            (("blurred_start", blurred), ("mean_colour", mean), ("shifted_start", shifted))}
+
+
+def meets_targets(res: dict, name: str) -> bool:
+    """Whether prediction ``name``'s changed-patch error is ``TARGET_GAIN_VS_COPY_START`` below copy-start
+    and ``TARGET_GAIN_VS_SHUFFLED`` below the shuffled-instruction prediction."""
+    changed = res[f"changed_{name}_mse"]
+    return (1.0 - changed / max(res["changed_copy_start_mse"], 1e-12) >= TARGET_GAIN_VS_COPY_START
+            and 1.0 - changed / max(res["changed_shuffled_instruction_mse"], 1e-12) >= TARGET_GAIN_VS_SHUFFLED)
 
 
 def iterate_batches(model, ds: PairDataset, batch: int, n_batches: int | None, seed: int, device):
@@ -63,7 +99,8 @@ def iterate_batches(model, ds: PairDataset, batch: int, n_batches: int | None, s
     for i in range(0, n, batch):
         b = collate_pairs([ds[j] for j in range(i, min(n, i + batch))]).to(device)
         h, w = b[keys.OBS_IMAGE].shape[-2:]
-        mask = sample_mask(b.batch_size[0], (h // p) * (w // p), model.masker.mask_ratio, g).to(device)
+        mask = sample_mask(b.batch_size[0], (h // p) * (w // p), model.masker.mask_ratio, g,
+                           rule=getattr(model.masker, "mask_rule", "round")).to(device)
         yield b, mask
 
 
@@ -116,21 +153,23 @@ def bootstrap_gain(num: np.ndarray, den: np.ndarray, count: np.ndarray, n_boot: 
 @torch.no_grad()
 def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None = None, batch_size: int = 8,
                      n_batches: int | None = None, seed: int = 0, device=None, amp_dtype=None,
-                     grid_rows: int = 8) -> dict:
+                     grid_rows: int = 8, change_threshold: float = CHANGE_THRESHOLD) -> dict:
     """All pretext metrics of the module docstring; writes results.json, grid.png and pretext.rrd
-    under ``out_dir`` when given."""
+    under ``out_dir`` when given. ``change_threshold`` decides which patches count as changed for the
+    metrics; it is the metric's own knob, independent of the threshold and weight the model's loss
+    used in training (``LavaManConfig.change_threshold`` / ``changed_weight``)."""
     device = torch.device(device) if device is not None else next(model.parameters()).device
     if len(ds) == 0:
         raise ValueError("evaluate_pretext: the held-out set is empty")
     model.eval()
     head, p = model.head, model.config.patch_size
-    thr = float(getattr(head, "change_threshold", 0.02))
+    thr = float(change_threshold)
     n_eval = len(ds) if not n_batches else min(len(ds), n_batches * batch_size)
     all_texts = [ds.instruction(i) for i in range(n_eval)]
     texts_for = {"model": all_texts, "shuffled_instruction": shuffled_instructions(all_texts, seed),
                  "empty_instruction": [""] * n_eval}
     per_pair = {k: [] for k in ("hidden_n", "changed_n", "loc_k")}
-    for name in PREDICTIONS:
+    for name in PREDICTIONS + CONTROLS:
         per_pair[f"{name}_sum"], per_pair[f"changed_{name}_sum"], per_pair[f"loc_{name}"] = [], [], []
     offset, grid = 0, []
     grid_at = set(np.linspace(0, n_eval - 1, min(grid_rows, n_eval)).round().astype(int).tolist())  # spread over the set
@@ -140,7 +179,7 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
         start, goal = b[keys.OBS_IMAGE], b[keys.GOAL_IMAGE]
         target, start_p = head.target(goal), head.target(start)
         changed = changed_patches(start, goal, p, thr) & mask
-        preds = {"copy_start": start_p}
+        preds = {"copy_start": start_p, **{n: head.target(img) for n, img in control_images(start).items()}}
         for name, texts in texts_for.items():
             with torch.autocast(**ac):
                 td = model(make_batch(start, goal, texts[offset:offset + bs], mask))
@@ -168,7 +207,7 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
                  "changed_patch_fraction": float(a["changed_n"].sum() / a["hidden_n"].sum()),
                  "change_threshold": thr, "mask_ratio": float(model.masker.mask_ratio), "seed": seed,
                  "shuffled_same_text": sum(x == y for x, y in zip(all_texts, texts_for["shuffled_instruction"]))}
-    for name in PREDICTIONS:
+    for name in PREDICTIONS + CONTROLS:
         res[f"{name}_mse"] = float(a[f"{name}_sum"].sum() / a["hidden_n"].sum())
         res[f"changed_{name}_mse"] = float(a[f"changed_{name}_sum"].sum() / max(a["changed_n"].sum(), 1))
         res[f"loc_{name}"] = float(np.nanmean(a[f"loc_{name}"])) if has_change.any() else float("nan")
@@ -187,6 +226,10 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
             row["loc_model"] = float(np.nanmean(a["loc_model"][keep])) if keep.any() else float("nan")
             row["changed_gain_vs_copy_start"] = 1.0 - row["changed_model_mse"] / max(row["changed_copy_start_mse"], 1e-12)
             res["by_source"][str(src)] = row
+    res["targets"] = {"gain_vs_copy_start": TARGET_GAIN_VS_COPY_START, "gain_vs_shuffled": TARGET_GAIN_VS_SHUFFLED,
+                      "model": meets_targets(res, "model"),
+                      "controls_fail": {n: not meets_targets(res, n) for n in CONTROLS},
+                      "whole_hidden_no_worse_than_copy_start": res["model_mse"] <= res["copy_start_mse"]}
     res["model_beats_copy_start"] = res["model_mse"] < res["copy_start_mse"]
     res["model_beats_shuffled"] = res["model_mse"] < res["shuffled_instruction_mse"]
     if out_dir is not None:

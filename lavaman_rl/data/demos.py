@@ -127,12 +127,12 @@ class DemoStore:
         for i in order:
             yield TensorDict.load_memmap(str(dirs[i] / "steps")), metas[i]
 
-    def fingerprint(self, n: int | None = None, ignore: tuple[str, ...] = ("task",)) -> str:
-        """SHA-256 of the first ``n`` episodes (all when None): every file under their ``steps/`` and
-        their metadata without the keys in ``ignore``. Two stores with the same fingerprint give a
-        trainer the same data, whatever task they were collected under."""
+    def fingerprint(self, n: int | None = None, ignore: tuple[str, ...] = ("task",), first: int = 0) -> str:
+        """SHA-256 of ``n`` episodes from episode ``first`` (all when None): every file under their
+        ``steps/`` and their metadata without the keys in ``ignore``. Two stores with the same
+        fingerprint give a trainer the same data, whatever task they were collected under."""
         h = hashlib.sha256()
-        for d in self._episode_dirs()[:n]:
+        for d in self._episode_dirs()[first:None if n is None else first + n]:
             meta = {k: v for k, v in read_json(d / "meta.json", "episode metadata").items() if k not in ignore}
             h.update(json.dumps(meta, sort_keys=True).encode())
             for f in sorted(p for p in (d / "steps").rglob("*") if p.is_file()):

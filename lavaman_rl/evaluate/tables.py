@@ -130,13 +130,19 @@ def average_interval(groups, level: float = 0.95, seed: int = 0) -> tuple[float,
 
 
 def difference_interval(groups_a, groups_b, level: float = 0.95) -> tuple[float, float]:
-    """Interval of ``mean_of_means(a) - mean_of_means(b)`` for two independent sets of episodes."""
-    return quantile_interval(mean_of_means_draws(groups_a, seed=1) - mean_of_means_draws(groups_b, seed=2), level)
+    """Interval of ``mean_of_means(a) - mean_of_means(b)`` for *paired* episodes: ``groups_a[t][e]``
+    and ``groups_b[t][e]`` are the same test scene of task t, so the per-episode differences are
+    resampled together (within each task)."""
+    if len(groups_a) != len(groups_b) or any(len(a) != len(b) for a, b in zip(groups_a, groups_b)):
+        raise ValueError("paired episodes: expected the same tasks and the same number of episodes per task, got "
+                         f"{[len(g) for g in groups_a]} vs {[len(g) for g in groups_b]}")
+    return average_interval([[x - y for x, y in zip(a, b)] for a, b in zip(groups_a, groups_b)], level)
 
 
 def lift(groups_a, groups_b) -> dict:
     """``{delta, delta_interval}``: the average over tasks of ``groups_a`` (one list of episode scores
-    per task) minus that of ``groups_b``, with the 95 % interval of the difference."""
+    per task) minus that of ``groups_b`` on the same test scenes, with the 95 % interval of the paired
+    difference (``difference_interval``)."""
     mean = lambda gs: sum(sum(g) / len(g) for g in gs) / len(gs)  # noqa: E731
     return {"delta": mean(groups_a) - mean(groups_b), "delta_interval": list(difference_interval(groups_a, groups_b))}
 

@@ -108,7 +108,9 @@ class AffordanceDemos:
     ``[B, 3, H, W]``, the observation after the step's action. Episodes stay memory-mapped.
     """
 
-    def __init__(self, stores, max_episodes: int | None = None, rotations: int = 36):
+    def __init__(self, stores, max_episodes: int | None = None, rotations: int = 36, first_episode: int = 0):
+        """``stores``: one or more ``DemoStore`` (or roots); each contributes its episodes
+        ``first_episode … first_episode + max_episodes - 1`` (all from ``first_episode`` when None)."""
         if isinstance(stores, (str, os.PathLike, DemoStore)):
             stores = [stores]
         self.episodes: list[tuple[TensorDict, dict]] = []
@@ -119,8 +121,11 @@ class AffordanceDemos:
             store = s if isinstance(s, DemoStore) else DemoStore(s)
             if len(store) == 0:
                 raise ValueError(f"demo store {store.root} holds no episodes")
-            n = len(store) if max_episodes is None else min(len(store), max_episodes)
-            for i in range(n):
+            if first_episode >= len(store):
+                raise ValueError(f"demo store {store.root} holds {len(store)} episodes; asked to start at episode "
+                                 f"{first_episode}")
+            stop = len(store) if max_episodes is None else min(len(store), first_episode + max_episodes)
+            for i in range(first_episode, stop):
                 td, meta = store[i]
                 for k in (keys.OBS_IMAGE, keys.OBS_HEIGHT, keys.ACTION_PICK, keys.ACTION_PLACE):
                     if k not in td.keys(include_nested=True):

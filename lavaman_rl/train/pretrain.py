@@ -481,7 +481,8 @@ def _log_images(rr_log, model, batch, step: int, device, amp_dtype) -> None:
     model.eval()
     start, goal = batch[keys.OBS_IMAGE].to(device), batch[keys.GOAL_IMAGE].to(device)
     gh, gw = start.shape[-2] // model.config.patch_size, start.shape[-1] // model.config.patch_size
-    mask = sample_mask(start.shape[0], gh * gw, model.masker.mask_ratio, torch.Generator().manual_seed(0)).to(device)
+    mask = sample_mask(start.shape[0], gh * gw, model.masker.mask_ratio, torch.Generator().manual_seed(0),
+                       rule=model.masker.mask_rule).to(device)
     with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
         td = model(make_batch(start, goal, instructions_of(batch), mask))
     pred = model.head.to_uint8(td.get(keys.GOAL_PRED).float())

@@ -2,13 +2,16 @@
 one (before, after, instruction) pair per completed sub-goal (``pairs_from_demos``).
 
 ``generate_sim_pairs(pairs_root, demo_root, {task: episodes}, executor=...)`` splits every task's
-seeds into tasks of ``seeds_per_task`` seeds, run in local processes or on a Ray cluster
+seeds into tasks of ``seeds_per_task`` seeds (each checked against the seed range of the set's ``purpose``,
+``lavaman_rl.data.seeds``: pretraining pairs never come from a fine-tuning train, val or test scene),
+run in local processes or on a Ray cluster
 (``lavaman_rl.data.executors``); every task rolls out its seeds not yet in the task's ``DemoStore``
 and writes the pairs of its episodes not converted before as one shard into the shared
 ``pairs_root``. The shard records which episodes it holds (``origin`` = {"task", "seeds"}), so the
 shards alone tell what is converted: a task retried after its process died, or a rerun, adds no
 episode and no pair twice, and the output does not depend on the executor (pairs roots written by
 earlier versions kept that list in ``pairs_root/sim_episodes/<task>.json``, which is still read).
+``pairs_root/seeds.json`` records, per task, the purpose, split, mode and the seed spans converted.
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, run_tasks, seed_chunks
 from lavaman_rl.data.importers import pairs_from_demos
 from lavaman_rl.data.pairs import PairWriter, shard_origins
+from lavaman_rl.data.seeds import check_seeds, seed_spans
+from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.text import instructions_of
 from lavaman_rl.data.seeded_demos import close_cached_env, oracle_rollout, store_seeds, tabletop_env
 
@@ -78,13 +83,27 @@ def sim_pairs_task(pairs_root: str, demo_root: str, task: str, split: str, mode:
             "unbuildable_seeds": unbuildable}
 
 
+def write_seed_record(pairs_root: str | os.PathLike, purpose: str, split: str, mode: str) -> dict:
+    """``pairs_root/seeds.json``: per task, the seeds whose pairs the root holds (``[[first, last], ...]``),
+    with the purpose, split and mode they were generated for. Rebuilt from the shards' origins."""
+    tasks = sorted({o["task"] for o in shard_origins(pairs_root) if "task" in o})
+    rec = {"purpose": purpose, "split": split, "mode": mode,
+           "tasks": {t: {"n_seeds": len(s := converted_seeds(pairs_root, t)), "spans": seed_spans(s)} for t in tasks}}
+    atomic_write_text(Path(pairs_root) / "seeds.json", json.dumps(rec, indent=1))
+    return rec
+
+
 def generate_sim_pairs(pairs_root: str | os.PathLike, demo_root: str | os.PathLike, episodes: dict[str, int],
-                       seed: int = 0, split: str = "train", mode: str = "seen", workers: int = 1,
-                       executor: Executor | None = None, seeds_per_task: int = 25) -> dict:
+                       seed: int = 1_000_000, split: str = "train", mode: str = "seen", workers: int = 1,
+                       executor: Executor | None = None, seeds_per_task: int = 25,
+                       purpose: str = "pretrain") -> dict:
     """Roll out ``episodes[task]`` oracle demos per task (seeds ``seed, seed+1, ...``) and write
     their sub-goal pairs to ``pairs_root``; returns ``{task: {"episodes", "new_pairs", ...}}``.
-    ``executor`` (default: ``workers`` local processes) runs tasks of ``seeds_per_task`` seeds; the
-    output does not depend on it."""
+    Every seed must lie in ``purpose``'s range (``pretrain`` or ``pretext_heldout``; ``check_seeds``
+    raises naming the first seed of another split). ``executor`` (default: ``workers`` local
+    processes) runs tasks of ``seeds_per_task`` seeds; the output does not depend on it."""
+    for task, n in episodes.items():
+        check_seeds(range(seed, seed + int(n)), purpose, task)
     pairs_root, demo_root = Path(pairs_root).absolute(), Path(demo_root).absolute()
     pairs_root.mkdir(parents=True, exist_ok=True)
     ex = executor or Executor(workers=workers, progress=True)
@@ -92,6 +111,7 @@ def generate_sim_pairs(pairs_root: str | os.PathLike, demo_root: str | os.PathLi
              for task, n in episodes.items() for chunk in seed_chunks(range(seed, seed + int(n)), seeds_per_task)]
     reports = run_tasks(sim_pairs_task, tasks, ex, desc="simulator pairs")
     close_cached_env()  # the environment of tasks run in this process
+    write_seed_record(pairs_root, purpose, split, mode)
     out = {}
     for task in episodes:
         mine = [r for r in reports if r["task"] == task]

@@ -20,8 +20,8 @@ data:
   pairs: null        # a pair root (PairWriter format); null = generate from the simulator into ${out}/data
   heldout: null      # held-out pair root; null = the generated val-split pairs, or a pretrain.val_fraction split of `pairs`
   generate:          # simulator pairs: one pair per completed sub-goal of an oracle demonstration
-    seed: 0
-    heldout_seed: 100000
+    seed: 1000000        # first pretraining seed (lavaman_rl.data.seeds: the pretrain range, disjoint from every
+    heldout_seed: 100000 # fine-tuning train/val/test seed); held-out pairs from the pretext_heldout range
     workers: 1       # local processes for the simulator rollouts
     executor: local  # local (workers processes) | ray (lavaman_rl.data.executors)
     seeds_per_task: 25  # seeds per task (the unit that is run, retried and skipped on a rerun)

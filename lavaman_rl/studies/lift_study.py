@@ -1,0 +1,160 @@
+"""The lift of pretraining over scratch as a replicated, paired study (``recipes/lift_study.py``).
+
+Cells are ``Replicate``\\ s (backbone × task × run at one demonstration budget) whose records are
+committed; everything here reads only those records:
+
+- ``cells(cfg)``: the study's cells in run order (run, then task, then backbone: the first runs are
+  complete, paired, before later ones start);
+- ``status(cells, records)``: cells done and left, with the measured wall time and the estimate for
+  the rest;
+- ``summarise(cells, records, ...)``: per backbone the mean and IQM over tasks with 95 % intervals,
+  per backbone against the baseline the paired difference and P(improvement)
+  (``lavaman_rl.evaluate.study_stats``), the targets; ``markdown`` and ``plot`` render it.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from lavaman_rl.atomic import save_figure
+from lavaman_rl.evaluate import study_stats
+from lavaman_rl.evaluate.tables import format_score
+from lavaman_rl.studies.replicates import Replicate, paired_runs, read_record, scores
+
+__all__ = ["cells", "records_of", "status", "summarise", "markdown", "plot", "TARGETS"]
+
+# issue targets at 10 demonstrations: lift >= 15 points, its interval above +5, P(improvement) >= 0.75, >= 3 runs
+TARGETS = {"min_lift": 15.0, "min_lift_lower": 5.0, "min_p_improvement": 0.75, "min_runs": 3}
+
+
+def cells(backbones: dict, tasks: list[str], demo_task: dict, runs: int, n_demos: int, steps: int,
+          save_every: int) -> list[Replicate]:
+    """The study's cells, run-major: every (task, backbone) of run 0, then of run 1, ..."""
+    return [Replicate(name, init, task, demo_task.get(task, task), r, n_demos, steps, save_every)
+            for r in range(runs) for task in tasks for name, init in backbones.items()]
+
+
+def records_of(cells_: list[Replicate], records: str | os.PathLike) -> dict[str, dict[tuple[str, int], dict]]:
+    """``{backbone: {(task, run): record}}`` of the cells that have one."""
+    out: dict[str, dict] = {}
+    for c in cells_:
+        if (rec := read_record(records, c)) is not None:
+            out.setdefault(c.backbone, {})[c.task, c.run] = rec
+    return out
+
+
+def status(cells_: list[Replicate], records: str | os.PathLike) -> dict:
+    """``{done, left, wall_s_done, estimate_s_left, rows}``; a left cell's estimate is the mean wall time
+    of the done cells of its task (train + val + test; a cell whose training another one shares costs
+    its val + test only), else of all done cells."""
+    recs = {c: read_record(records, c) for c in cells_}
+    done = [c for c in cells_ if recs[c] is not None]
+    cost = {c: sum(recs[c]["wall_s"].values()) for c in done}
+    by_task: dict[str, list[float]] = {}
+    for c in done:
+        by_task.setdefault(c.task, []).append(cost[c])
+    overall = float(np.mean(list(cost.values()))) if cost else None
+    rows, left_s = [], 0.0
+    for c in cells_:
+        if c in cost:
+            rows.append({"cell": c.name, "done": True, "wall_s": cost[c],
+                         "machine": f"{recs[c]['machine']['cpu']} {recs[c]['machine']['precision']}"})
+        else:
+            est = float(np.mean(by_task[c.task])) if c.task in by_task else overall
+            left_s += est or 0.0
+            rows.append({"cell": c.name, "done": False, "estimate_s": est})
+    return {"done": len(done), "left": len(cells_) - len(done), "wall_s_done": float(sum(cost.values())),
+            "estimate_s_left": left_s if overall is not None else None, "rows": rows}
+
+
+def summarise(cells_: list[Replicate], records: str | os.PathLike, tasks: list[str], baseline: str = "scratch",
+              reps: int = study_stats.REPS) -> dict:
+    """Statistics of the finished runs: a backbone counts the runs it has for every task; a comparison
+    with ``baseline`` counts the runs both have (paired)."""
+    recs = records_of(cells_, records)
+    backbones = list(dict.fromkeys(c.backbone for c in cells_))
+    out: dict = {"tasks": list(tasks), "baseline": baseline, "backbones": {}, "lift": {}}
+    for b in backbones:
+        mine = recs.get(b, {})
+        runs = sorted(r for r in {r for (_, r) in mine} if all((t, r) in mine for t in tasks))
+        if not runs:
+            continue
+        x = scores(mine, tasks, runs)
+        out["backbones"][b] = {**study_stats.aggregate(x, reps), "runs": runs,
+                               "per_run": x.mean(axis=2).tolist(),
+                               "val_scores": [[mine[t, r]["val"]["scores"][mine[t, r]["checkpoint"]] for t in tasks]
+                                              for r in runs],
+                               "machines": sorted({f"{mine[t, r]['machine']['cpu']} ({mine[t, r]['machine']['precision']})"
+                                                   for t in tasks for r in runs})}
+    for b in backbones:
+        if b == baseline or b not in out["backbones"] or baseline not in out["backbones"]:
+            continue
+        runs = paired_runs(recs[b], recs[baseline], tasks)
+        if runs:
+            diff = study_stats.paired_difference(scores(recs[b], tasks, runs), scores(recs[baseline], tasks, runs), reps)
+            out["lift"][b] = {**diff, "runs": runs}
+    out["targets"] = {b: {"lift": d["delta"] >= TARGETS["min_lift"],
+                          "interval_above": d["delta_interval"][0] > TARGETS["min_lift_lower"],
+                          "p_improvement": d["p_improvement"] >= TARGETS["min_p_improvement"],
+                          "runs": len(d["runs"]) >= TARGETS["min_runs"]} for b, d in out["lift"].items()}
+    return out
+
+
+def markdown(res: dict, labels: dict[str, str] | None = None) -> str:
+    """Per backbone: per-task mean [95 % interval], the average and the IQM; then each backbone's paired
+    lift over the baseline and P(improvement)."""
+    labels = labels or {}
+    tasks = res["tasks"]
+    lines = ["| backbone | runs | " + " | ".join(tasks) + " | mean | IQM |", "|---|---:|" + "---:|" * (len(tasks) + 2)]
+    for b, a in res["backbones"].items():
+        cells_ = [format_score(t["mean"], t["interval"]) for t in a["per_task"]]
+        lines.append(f"| {labels.get(b, b)} | {len(a['runs'])} | " + " | ".join(cells_) +
+                     f" | **{format_score(a['mean'], a['mean_interval'])}** | {format_score(a['iqm'], a['iqm_interval'])} |")
+    for b, d in res["lift"].items():
+        cells_ = [_signed(t["delta"], t["interval"]) for t in d["per_task"]]
+        p = d["p_improvement"]
+        pi = d.get("p_improvement_interval")
+        p_txt = f"P(improvement) {p:.2f}" + (f" [{pi[0]:.2f}, {pi[1]:.2f}]" if pi else "")
+        lines.append(f"| {labels.get(b, b)} − {labels.get(res['baseline'], res['baseline'])} (paired) | {len(d['runs'])} | "
+                     + " | ".join(cells_) + f" | **{_signed(d['delta'], d['delta_interval'])}** | {p_txt} |")
+    return "\n".join(lines) + "\n"
+
+
+def _signed(x: float, ci) -> str:
+    return f"{x:+.1f} [{ci[0]:+.1f}, {ci[1]:+.1f}]"
+
+
+def plot(res: dict, path: str | os.PathLike, labels: dict[str, str] | None = None) -> None:
+    """PNG: per task, every run's test score (dots) and the backbone's mean with its interval (bar)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = labels or {}
+    tasks = res["tasks"] + ["mean"]
+    names = list(res["backbones"])
+    fig, ax = plt.subplots(figsize=(2.0 * len(tasks) + 2, 4.2))
+    width = 0.8 / max(len(names), 1)
+    for i, b in enumerate(names):
+        a = res["backbones"][b]
+        xs = np.arange(len(tasks)) + i * width
+        means = [t["mean"] for t in a["per_task"]] + [a["mean"]]
+        cis = [t["interval"] for t in a["per_task"]] + [a["mean_interval"]]
+        err = [[m - c[0] for m, c in zip(means, cis)], [c[1] - m for m, c in zip(means, cis)]]
+        ax.bar(xs, means, width, yerr=err, capsize=2, alpha=0.6, label=f"{labels.get(b, b)} ({len(a['runs'])} runs)")
+        per_run = np.asarray(a["per_run"])  # [R, T]
+        for r in range(per_run.shape[0]):
+            ax.plot(xs[:-1], per_run[r], "k.", ms=4)
+            ax.plot(xs[-1], per_run[r].mean(), "k.", ms=4)
+    ax.set_xticks(np.arange(len(tasks)) + 0.4 - width / 2)
+    ax.set_xticklabels(tasks, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("test score (mean total reward × 100)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8)
+    ax.set_title("bars: mean with 95 % stratified run-episode bootstrap interval; dots: one run each", fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, Path(path), dpi=110)

@@ -1,0 +1,120 @@
+"""The lift of pretraining over scratch as a reviewer would accept it: ≥ 3 runs per cell, each on its
+own demonstration set and seed shared across backbones (paired), checkpoints chosen on val seeds, test
+seeds read once, stratified run-episode bootstrap intervals, IQM and P(improvement) with rliable.
+
+    python recipes/lift_study.py                       # every cell without a committed record
+    python recipes/lift_study.py action=status         # done / left, measured and estimated wall time
+    python recipes/lift_study.py action=aggregate      # tables and plot from the committed records only
+
+A cell's record (``lavaman_rl.studies.replicates``) is written the moment it finishes; commit it.
+The study resumes from the records on any clone, and ``aggregate`` is byte-identical on a rerun.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import multiprocessing as mp
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.evaluate.tables import write_json
+from lavaman_rl.studies import lift_study
+from lavaman_rl.studies.replicates import read_record, run_replicate
+from lavaman_rl.train.configs import register_configs
+
+register_configs()
+
+
+def study_cells(cfg: DictConfig, restrict: bool = True):
+    cells = lift_study.cells(OmegaConf.to_container(cfg.backbones), list(cfg.tasks),
+                             OmegaConf.to_container(cfg.demo_task), int(cfg.runs), int(cfg.n_demos),
+                             int(cfg.steps), int(cfg.save_every))
+    if cfg.only and restrict:
+        cells = [c for c in cells if any(fnmatch.fnmatch(c.name, p) for p in cfg.only)]
+    return cells
+
+
+def run_group(group, **kw) -> list[dict]:
+    """Cells that share one fine-tuning, in order (the first trains, the others reuse it)."""
+    return [run_replicate(c, **kw) for c in group]
+
+
+def aggregate(cfg: DictConfig) -> dict:
+    records = Path(cfg.records)
+    cells = study_cells(cfg, restrict=False)
+    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline)
+    res["status"] = {k: v for k, v in lift_study.status(cells, records).items() if k != "rows"}
+    res["config"] = {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k]
+                     for k in ("tasks", "backbones", "baseline", "runs", "n_demos", "steps", "save_every", "eval", "train")}
+    write_json(res, records / "results.json")
+    atomic_write_text(records / "table.md", lift_study.markdown(res))
+    if res["backbones"]:
+        lift_study.plot(res, records / "lift_study.png")
+    return res
+
+
+def print_status(cfg: DictConfig) -> None:
+    st = lift_study.status(study_cells(cfg, restrict=False), Path(cfg.records))
+    for r in st["rows"]:
+        if r["done"]:
+            print(f"done  {r['cell']:<58} {r['wall_s'] / 60:6.1f} min  {r['machine']}")
+        else:
+            est = f"~{r['estimate_s'] / 60:.0f} min" if r["estimate_s"] else "no estimate yet"
+            print(f"left  {r['cell']:<58} {est}")
+    left = f"{st['estimate_s_left'] / 3600:.1f} h" if st["estimate_s_left"] is not None else "unknown"
+    print(f"{st['done']} done ({st['wall_s_done'] / 3600:.1f} h of wall time), {st['left']} left (estimate {left} "
+          f"of cell wall time; {int(cfg.workers)} run at once)")
+
+
+def run(cfg: DictConfig) -> None:
+    records, work = Path(cfg.records), Path(cfg.work)
+    demos_root = Path(cfg.demos_root) if cfg.demos_root else work / "demos"
+    todo = [c for c in study_cells(cfg) if read_record(records, c) is None]
+    if todo:
+        from lavaman_rl.data.collect import collect_oracle_demos
+
+        for task in dict.fromkeys(c.demo_task for c in todo):
+            n = max(c.first_episode + c.n_demos for c in todo if c.demo_task == task)
+            collect_oracle_demos(task, "train", n, demos_root / task, mode=cfg.mode)
+    groups: dict[str, list] = {}
+    for c in todo:
+        groups.setdefault(c.training, []).append(c)
+    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), train=OmegaConf.to_container(cfg.train),
+              model=OmegaConf.to_container(cfg.model), n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
+              mode=cfg.mode, threads=int(cfg.threads))
+    bar = tqdm(total=len(todo), desc="cells", dynamic_ncols=True)
+    with ProcessPoolExecutor(max(int(cfg.workers), 1), mp_context=mp.get_context("spawn")) as pool:
+        pending = {pool.submit(run_group, g, **kw): g for g in groups.values()}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                group = pending.pop(f)
+                for c, rec in zip(group, f.result()):
+                    bar.update()
+                    bar.write(f"{c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})")
+                aggregate(cfg)
+    bar.close()
+
+
+@hydra.main(version_base=None, config_path="config", config_name="lift_study")
+def main(cfg: DictConfig) -> None:
+    if cfg.action not in ("run", "status", "aggregate"):
+        raise ValueError(f"action: expected run, status or aggregate, got {cfg.action!r}")
+    if cfg.action == "run":
+        run(cfg)
+    if cfg.action == "status":
+        print_status(cfg)
+        return
+    res = aggregate(cfg)
+    print(lift_study.markdown(res))
+    print(json.dumps(res["targets"], indent=1))
+
+
+if __name__ == "__main__":
+    main()
