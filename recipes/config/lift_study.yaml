@@ -9,6 +9,8 @@ defaults:
   - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
   - finetune@train: base       # the schema of `train` (FinetuneConfig)
   - _self_
+  - override hydra/hydra_logging: disabled
+  - override hydra/job_logging: disabled
 action: run                    # run | status | aggregate
 records: docs/results/lift_study   # committed: records/<n>demos/<backbone>/<task>/run<r>.json and the outputs
 work: runs/lift_study          # checkpoints and scratch files (never needed once a record is written)
