@@ -5,14 +5,15 @@
 
 Stages (each reuses its outputs when present, so an interrupted run resumes):
 
-1. oracle demonstrations per task → ``out/demos/<task>`` (DemoStore);
-2. goal-image pairs (first / last frame of every completed sub-goal + instruction) → ``out/pairs``
-   (and ``out/pairs_nolang`` with a constant instruction for the ``no_language`` method);
+1. ``n_demos`` oracle demonstrations per demo task (train seeds) → ``out/demos/<task>`` (DemoStore);
+2. goal-image pairs (first / last frame of every completed sub-goal + instruction) of oracle episodes
+   from the pretraining seed range (``pretrain_seed`` on, never a fine-tuning scene) → ``out/pairs``;
 3. a short pretraining of the CPU backbone shape on those pairs (``lavaman_rl.train.pretrain``) →
-   ``out/pretrain/model`` (the ``lavaman`` row);
-4. per method: affordance fine-tuning on the first ``n_demos`` episodes per task, the checkpoint
-   chosen on val seeds, test episodes → ``out/finetune/<method>/``. ``shipped`` starts from the shipped
-   ``tiny-tabletop`` weights (26k pairs, 72 min of pretraining), ``lavaman`` from stage 3, ``scratch``
+   ``out/pretrain/model`` (the ``lavaman`` row; ``no_language``: the same with empty instructions);
+4. per method: affordance fine-tuning of one model on the demonstrations of every task (an
+   unseen-class task trains on its seen-class twin's, ``demo_task``), the checkpoint chosen on val
+   seeds, test episodes → ``out/finetune/<method>/``. ``shipped`` starts from the shipped
+   ``tiny-tabletop`` weights (24k pairs, model card), ``lavaman`` from stage 3, ``scratch``
    from a random init of the same network;
 5. ``out/results.json`` ({method: {task: {score, score_interval, success_rate, n_episodes}, average:
    {score, score_interval, ...}}, plus ``lift``: every method minus scratch with its interval),
@@ -23,7 +24,6 @@ Stages (each reuses its outputs when present, so an interrupted run resumes):
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -32,8 +32,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.data.collect import collect_oracle_demos
-from lavaman_rl.data.importers import pairs_from_demos
-from lavaman_rl.data.pairs import PairWriter
+from lavaman_rl.data.executors import Executor
 from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
@@ -41,10 +40,10 @@ from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.pretrain import pretrain
 from lavaman_rl.train.configs import register_configs
+from lavaman_rl.train.sim_pairs import generate_sim_pairs
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
-NO_LANGUAGE = "."  # constant instruction of the no-language ablation (the pair format needs a non-empty one)
 LABELS = {
     "shipped": "LaVA-Man (shipped tiny-tabletop)",
     "lavaman": "LaVA-Man (pretrained here)",
@@ -53,44 +52,32 @@ LABELS = {
 }
 
 
-class _ConstantInstruction:
-    """PairWriter proxy that replaces every instruction (MAE-style pretraining without language)."""
-
-    def __init__(self, writer: PairWriter, text: str):
-        self.writer, self.text = writer, text
-
-    def add(self, start, goal, instruction, source, pick=None, place=None):
-        self.writer.add(start, goal, self.text, source, pick, place)
+def demo_tasks(cfg: DictConfig) -> list[str]:
+    """The tasks whose demonstrations fine-tuning reads (each evaluated task's ``demo_task``)."""
+    dt = OmegaConf.to_container(cfg.get("demo_task") or {})
+    return list(dict.fromkeys(dt.get(t, t) for t in cfg.tasks))
 
 
 def stage_demos(cfg: DictConfig, out: Path) -> dict:
-    counts = dict(OmegaConf.to_container(cfg.pretrain_episodes))
-    for t in cfg.tasks:
-        counts[t] = max(int(counts.get(t, 0)), int(cfg.n_demos))
-    return {t: collect_oracle_demos(t, "train", n, out / "demos" / t, mode=cfg.mode) for t, n in counts.items()}
+    return {t: collect_oracle_demos(t, "train", int(cfg.n_demos), out / "demos" / t, mode=cfg.mode)
+            for t in demo_tasks(cfg)}
 
 
-def stage_pairs(stores: dict, root: Path, instruction: str | None) -> Path:
-    done = root / "DONE.json"
-    want = {t: len(s) for t, s in stores.items()}
-    if done.is_file() and json.loads(done.read_text()) == want:
-        return root
-    shutil.rmtree(root, ignore_errors=True)
-    with PairWriter(root) as w:
-        for task, store in stores.items():
-            target = w if instruction is None else _ConstantInstruction(w, instruction)
-            pairs_from_demos(store, target, source=task.replace("-", "_"), on_error="skip")
-    done.write_text(json.dumps(want))
+def stage_pairs(cfg: DictConfig, root: Path) -> Path:
+    """Sub-goal pairs of ``pretrain_episodes`` oracle episodes per task from ``pretrain_seed`` on (resumes)."""
+    generate_sim_pairs(root, root.parent / "pretrain_demos", OmegaConf.to_container(cfg.pretrain_episodes),
+                       seed=int(cfg.pretrain_seed), executor=Executor(workers=1, progress=True))
     return root
 
 
-def stage_pretrain(cfg: DictConfig, pairs: Path, run: Path) -> Path:
+def stage_pretrain(cfg: DictConfig, pairs: Path, run: Path, language: bool = True) -> Path:
     model = run / "model"
     summary = run / "summary.json"
     if (model / "config.json").is_file() and summary.is_file() and json.loads(summary.read_text()).get("finished"):
         return model
     pc = OmegaConf.to_object(cfg.pretrain)
     pc.model_overrides = {**OmegaConf.to_container(cfg.model.overrides), **pc.model_overrides}
+    pc.language = language
     pretrain(pc, pairs, run)
     return model
 
@@ -117,12 +104,12 @@ def run(cfg: DictConfig) -> dict:
 
     inits: dict[str, str | None] = {"scratch": None, "shipped": cfg.shipped_weights}
     t = time.time()
+    if "lavaman" in methods or "no_language" in methods:
+        pairs = stage_pairs(cfg, out / "pairs")
     if "lavaman" in methods:
-        pairs = stage_pairs(stores, out / "pairs", None)
         inits["lavaman"] = str(stage_pretrain(cfg, pairs, out / "pretrain"))
     if "no_language" in methods:
-        pairs = stage_pairs(stores, out / "pairs_nolang", NO_LANGUAGE)
-        inits["no_language"] = str(stage_pretrain(cfg, pairs, out / "pretrain_nolang"))
+        inits["no_language"] = str(stage_pretrain(cfg, pairs, out / "pretrain_nolang", language=False))
     times["pretrain"] = time.time() - t
 
     tasks = list(cfg.tasks)
@@ -131,7 +118,7 @@ def run(cfg: DictConfig) -> dict:
     for m in methods:
         t = time.time()
         res = finetune_and_evaluate(
-            m, tasks, [stores[x] for x in tasks], out / "finetune" / m, ft, init=inits[m],
+            m, tasks, list(stores.values()), out / "finetune" / m, ft, init=inits[m],
             preset=cfg.model.preset, image_size=tuple(cfg.model.image_size),
             model_overrides=OmegaConf.to_container(cfg.model.overrides),
             n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test), select_on_val=bool(cfg.eval.select_on_val),

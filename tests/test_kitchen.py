@@ -134,10 +134,14 @@ def test_bc_run_with_evaluation(tmp_path, tiny):
     assert "Slide door" in kitchen_table(summary)
 
 
-def _runs(backbone: str, rate: float, seeds=(0, 1, 2), n: int = 20) -> list[dict]:
-    """Runs of two tasks whose final evaluation succeeds on the first ``rate`` share of ``n`` episodes."""
+def _runs(backbone: str, rate: float, seeds=(0, 1, 2), n: int = 20, order: int | None = None) -> list[dict]:
+    """Runs of two tasks whose final evaluation succeeds on ``rate`` of ``n`` episodes: the first ones,
+    or with ``order`` a seeded random choice of them (another backbone that succeeds as often, on other
+    scenes)."""
     k = round(rate * n)
     outcomes = [1] * k + [0] * (n - k)
+    if order is not None:
+        outcomes = [int(x) for x in np.random.default_rng(order).permutation(outcomes)]
     return [{"backbone": backbone, "task": t, "view": "left_cap", "seed": s,
              "evals": [{"step": 1, "success": 0.0}, {"step": 2, "success": 100.0 * k / n, "outcomes": outcomes}]}
             for t in ("turn_knob", "slide_door") for s in seeds]
@@ -146,7 +150,7 @@ def _runs(backbone: str, rate: float, seeds=(0, 1, 2), n: int = 20) -> list[dict
 def test_kitchen_intervals_and_lift_separate_backbones():
     from lavaman_rl.evaluate.kitchen import backbone_lift, kitchen_table, summarise_runs
 
-    runs = _runs("good", 0.8) + _runs("bad", 0.3) + _runs("same", 0.3)
+    runs = _runs("good", 0.8) + _runs("bad", 0.3) + _runs("same", 0.3, order=1)
     summary = summarise_runs(runs)
     lo, hi = summary["good"]["final_interval"]["average"]
     assert lo < summary["good"]["final"]["average"] == 80.0 < hi and summary["good"]["n_episodes"]["turn_knob"] == 60

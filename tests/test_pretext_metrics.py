@@ -97,6 +97,8 @@ def test_negative_controls_fail_the_target_the_oracle_meets(moved_pairs):
     for n in pretext.CONTROLS:  # scored like the model: on every hidden patch and on the changed ones
         assert res[f"changed_{n}_mse"] > res["changed_model_mse"] and res[f"{n}_mse"] > 0
     assert res["targets"]["whole_hidden_no_worse_than_copy_start"]
+    rows = {ln.split("|")[1].strip(): ln.split("|")[-2].strip() for ln in pretext.summary_table(res).splitlines()[2:]}
+    assert rows["model"] == "yes" and all(rows[n] == "no" for n in pretext.CONTROLS)
 
 
 def test_control_images_do_what_they_say():

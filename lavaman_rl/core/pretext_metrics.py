@@ -240,6 +240,21 @@ def evaluate_pretext(model, ds: PairDataset, out_dir: str | os.PathLike | None =
     return res
 
 
+def summary_table(res: dict) -> str:
+    """Markdown: per prediction (model, instruction baselines, copy-start, negative controls) the MSE
+    over every hidden patch and over the changed ones, the changed-patch gains against copy-start and
+    the shuffled instruction, and whether it meets the targets."""
+    lines = ["| prediction | hidden-patch MSE | changed-patch MSE | below copy-start | below shuffled | meets targets |",
+             "|---|---:|---:|---:|---:|---|"]
+    for name in ("model", "shuffled_instruction", "empty_instruction", "copy_start", *CONTROLS):
+        ch = res[f"changed_{name}_mse"]
+        g_copy = 1.0 - ch / max(res["changed_copy_start_mse"], 1e-12)
+        g_shuf = 1.0 - ch / max(res["changed_shuffled_instruction_mse"], 1e-12)
+        lines.append(f"| {name} | {res[f'{name}_mse']:.4f} | {ch:.4f} | {100 * g_copy:.1f} % | {100 * g_shuf:.1f} % | "
+                     f"{'yes' if meets_targets(res, name) else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
 def _pixel_mask(hidden: torch.Tensor, patch: int, size) -> torch.Tensor:
     """bool ``[N]`` patch mask → ``[1, H, W]`` pixel mask (row-major patches)."""
     h, w = size

@@ -180,10 +180,11 @@ def backbone_features(backbone, dataset, batch: int = 32, desc: str = "features"
     FUSED_TEXT ``[n,L,D]``, TEXT_VALID, GROUNDING_BOX and GROUNDING_CLUTTER (text padded to the longest)."""
     parts = []
     loader = DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
+    dev = next(backbone.parameters()).device  # features come back to the host
     with torch.no_grad():
         for td in tqdm(loader, desc=desc, leave=False):
-            out = backbone(td)
-            parts.append({k: out.get(k) for k in (*FEATURE_KEYS, keys.GROUNDING_BOX, keys.GROUNDING_CLUTTER)})
+            out = backbone(td.to(dev))
+            parts.append({k: out.get(k).cpu() for k in (*FEATURE_KEYS, keys.GROUNDING_BOX, keys.GROUNDING_CLUTTER)})
     length = max(p[keys.TEXT_VALID].shape[1] for p in parts)
     for p in parts:  # right-pad text to a common length (padding is masked out by the head)
         pad = length - p[keys.TEXT_VALID].shape[1]

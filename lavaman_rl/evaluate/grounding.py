@@ -29,7 +29,9 @@ def evaluate_grounding(backbone, head, dataset, batch: int = 32) -> tuple[dict, 
     backbone.eval()
     head.eval()
     feats = backbone_features(backbone, dataset, batch=batch, desc="evaluate")
-    pred = torch.cat([head(feats[i:i + batch].clone()).get(keys.GROUNDING_PRED) for i in range(0, len(feats), batch)])
+    dev = next(head.parameters()).device
+    pred = torch.cat([head(feats[i:i + batch].clone().to(dev)).get(keys.GROUNDING_PRED).cpu()
+                      for i in range(0, len(feats), batch)])
     return accuracy_by_clutter(pred, feats.get(keys.GROUNDING_BOX), feats.get(keys.GROUNDING_CLUTTER)), pred
 
 

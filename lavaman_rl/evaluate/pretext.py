@@ -8,6 +8,7 @@ CLI::
 
     python -m lavaman_rl.evaluate.pretext ckpt=RUN_OR_MODEL_DIR data=PAIR_ROOT [out=DIR]
         [split=heldout|all] [val_fraction=0.1] [seed=0] [batch_size=8] [batches=0] [amp=auto]
+        [device=auto] [change_threshold=0.02]
 
 ``ckpt`` may be a run directory (uses ``model/`` or the latest checkpoint, and the run's held-out
 split from ``run.json``; a run trained with a separate held-out root defaults to ``split=all``), a
@@ -22,13 +23,12 @@ import os
 import sys
 from pathlib import Path
 
-import torch
-
 from lavaman_rl.core.checkpoint import latest_checkpoint
+from lavaman_rl.core.device import resolve_device
 from lavaman_rl.core.precision import autocast_dtype
-from lavaman_rl.core.pretext_metrics import evaluate_pretext
+from lavaman_rl.core.pretext_metrics import evaluate_pretext, summary_table
 from lavaman_rl.data.pairs import PairDataset
-from lavaman_rl.modules import load_lavaman
+from lavaman_rl.modules import CHANGE_THRESHOLD, load_lavaman
 from lavaman_rl.modules.zoo import SHIPPED, shipped_dir
 
 
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> dict:
     if "ckpt" not in args or "data" not in args:
         raise SystemExit(f"need ckpt=... and data=...\n{__doc__}")
     model_dir, meta = resolve_checkpoint(args["ckpt"])
-    device = torch.device(args.get("device", "cuda" if torch.cuda.is_available() else "cpu"))
+    device = resolve_device(args.get("device", "auto"))
     model = load_lavaman(model_dir, map_location=device)
     cfg = (meta or {}).get("config", {})
     size = tuple(int(s) for s in args["image_size"].split(",")) if "image_size" in args else tuple(model.config.image_size)
@@ -82,8 +82,10 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.get("out", Path(model_dir) / "pretext"))
     res = evaluate_pretext(model, ds, out, batch_size=int(args.get("batch_size", 8)),
                            n_batches=int(args.get("batches", 0)) or None, seed=seed, device=device,
-                           amp_dtype=autocast_dtype(args.get("amp", "auto"), device))
+                           amp_dtype=autocast_dtype(args.get("amp", "auto"), device),
+                           change_threshold=float(args.get("change_threshold", CHANGE_THRESHOLD)))
     print(json.dumps(res, indent=1))
+    print(summary_table(res))
     print(f"wrote {out / 'results.json'} and {out / 'grid.png'}")
     return res
 

@@ -19,6 +19,7 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.core.device import resolve_device
 from lavaman_rl.data.seeds import split_seeds
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
@@ -91,7 +92,8 @@ def _grid_xyz(rows: torch.Tensor, cols: torch.Tensor, height: torch.Tensor):
 
 def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "test", n_episodes: int = 100,
                     mode: str | None = None, recorder=None, method: str = "policy", progress: bool = True,
-                    episodes_path: str | os.PathLike | None = None, seeds: list[int] | None = None) -> dict:
+                    episodes_path: str | os.PathLike | None = None, seeds: list[int] | None = None,
+                    device: str = "auto") -> dict:
     """Evaluate on ``n_episodes`` seeds of ``split`` per task → results dict (see ``tables.summarise``),
     with ``seconds`` and ``score_interval`` (95 % bootstrap interval of the score over the episodes,
     ``tables.bootstrap_interval``) per task; per-episode rows are appended to ``episodes_path`` (JSON
@@ -99,9 +101,12 @@ def evaluate_policy(policy: AffordancePolicy, tasks: list[str], split: str = "te
     scene builds: a seed whose random layout leaves no free pose for an object (``SceneBuildError``,
     e.g. 4 of the first 50 val seeds of packing-boxes-pairs) is skipped for the next one and listed
     under ``unbuildable_seeds``. ``seeds`` replaces the split's seeds (e.g. the seeds of the training
-    demonstrations, to score a policy on its own training scenes)."""
+    demonstrations, to score a policy on its own training scenes). ``device``: where the policy's
+    network runs (``lavaman_rl.core.device.resolve_device``; the environments stay on the CPU)."""
     from lavaman_rl.envs.tabletop import SceneBuildError
 
+    if getattr(policy, "model", None) is not None:  # a network-free policy (e.g. a scripted one) stays as it is
+        policy.model.to(resolve_device(device))
     rewards, successes, seconds, unbuildable = {}, {}, {}, {}
     for task in tasks:
         env = _make_env(task, split, mode)

@@ -35,6 +35,7 @@ from tqdm import tqdm
 from lavaman_rl import keys
 from lavaman_rl.core.checkpoint import list_checkpoints, load_train_state, save_checkpoint
 from lavaman_rl.core.metrics_log import MetricsLog
+from lavaman_rl.core.device import resolve_device, to_device
 from lavaman_rl.core.precision import autocast_dtype
 from lavaman_rl.core.sampling import uniform_buffer
 from lavaman_rl.core.schedules import warmup_cosine
@@ -89,6 +90,7 @@ class FinetuneConfig:
     place_head: str = "expanded"  # "expanded" (the paper's 36-channel map) | "transport" (CLIPort's)
     goal_loss: float = 0.0  # weight of the auxiliary pretext loss on (observation, next observation); 0: off
     freeze_goal: bool = False  # keep the backbone's decoder and goal-image head frozen
+    device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda[:i]" (lavaman_rl.core.device)
 
     def __post_init__(self):
         if self.place_head not in PLACE_HEADS:
@@ -290,10 +292,12 @@ def finetune(
     if cfg.freeze_goal:
         model.backbone.decoder.requires_grad_(False)
         model.backbone.head.requires_grad_(False)
+    device = resolve_device(cfg.device)
+    model.to(device)
     opt = _optimizer(model, cfg)
     params = [p for g in opt.param_groups for p in g["params"]]
     lr_factor = warmup_cosine(cfg.warmup_steps, cfg.steps, 0.1)
-    amp_dtype = autocast_dtype(cfg.amp, torch.device("cpu"))
+    amp_dtype = autocast_dtype(cfg.amp, device)
     step = 0
     ckpts = list_checkpoints(out / "checkpoints") if resume else []
     if ckpts:
@@ -301,7 +305,8 @@ def finetune(
         model.load_state_dict(load_affordance(last).state_dict())
         step = int(load_train_state(last, opt, generators={"sample": gen})["step"])
     (out / "finetune_config.json").write_text(json.dumps(
-        {**asdict(cfg), "autocast": "bf16" if amp_dtype is torch.bfloat16 else "fp32"}, indent=2))
+        {**asdict(cfg), "autocast": "bf16" if amp_dtype is torch.bfloat16 else "fp32", "device_used": str(device)},
+        indent=2))
     if step >= cfg.steps:
         return model
     model.train()
@@ -319,7 +324,8 @@ def finetune(
             if cfg.augment:
                 augment_demo_batch(td, cfg.max_angle, cfg.max_shift, gen)
             td.set(keys.AFFORD_PICK_PIX, td.get(keys.LABEL_PICK))
-            with torch.autocast("cpu", dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
+            td = to_device(td, device)  # augmented on the host (its generator is checkpointed), then moved
+            with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
                 model(td)
                 l_goal = goal_image_loss(model, td).float() if with_goal else None
             l_pick, l_place = affordance_loss(td)

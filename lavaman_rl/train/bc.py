@@ -18,6 +18,7 @@ from tensordict.nn import TensorDictModule
 from tqdm import tqdm
 
 from lavaman_rl import keys
+from lavaman_rl.core.device import resolve_device, to_device
 from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.core.sampling import uniform_buffer
 
@@ -33,13 +34,15 @@ class BCConfig:
     log_every: int = 100
     seed: int = 0
     threads: int = 1  # torch threads for the optimisation steps (a tiny MLP: more threads only add overhead)
+    device: str = "auto"  # optimisation steps on "auto" (CUDA when present) | "cpu" | "cuda[:i]"; rollouts on the CPU
 
 
 def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
              evaluate: Callable[[TensorDictModule, int], dict] | None = None,
              metrics_path: str | os.PathLike | None = None, desc: str = "bc") -> list[dict]:
     """Trains ``policy`` in place on ``data`` (batch ``[N]`` with the policy's in_keys and ``"action"``
-    ``[N, A]``); returns the evaluation rows ``{"step", "loss", **evaluate(...)}``."""
+    ``[N, A]``) on ``cfg.device``; returns the evaluation rows ``{"step", "loss", **evaluate(...)}``.
+    ``evaluate`` and the caller get the policy back on the CPU."""
     if data.batch_dims != 1 or data.batch_size[0] < 1:
         raise ValueError(f"data: expected a TensorDict with batch size [N], N >= 1, got {list(data.batch_size)}")
     missing = [k for k in [*policy.in_keys, keys.ACTION] if k not in data.keys(include_nested=True)]
@@ -49,6 +52,8 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
         raise ValueError(f"cfg: expected steps >= 0, batch_size >= 1, eval_every >= 1, got {cfg}")
     metrics = MetricsLog(metrics_path, append=True) if metrics_path is not None else None  # one file, rows per run
     gen = torch.Generator().manual_seed(cfg.seed)
+    device = resolve_device(cfg.device)
+    policy.to(device)
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     rows: list[dict] = []
     running = 0.0
@@ -58,7 +63,7 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
     torch.set_num_threads(cfg.threads)
     policy.train()
     for step in bar:
-        batch = batches.sample()
+        batch = to_device(batches.sample(), device)
         target = batch.get(keys.ACTION).float()
         pred = policy(batch.exclude(keys.ACTION)).get(keys.ACTION)
         loss = torch.nn.functional.mse_loss(pred, target)
@@ -72,15 +77,15 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
             row = {"step": step, "loss": running}
             if evaluate is not None:
                 torch.set_num_threads(outer_threads)  # rollouts run the backbone
-                policy.eval()
+                policy.eval().to("cpu")  # the rollouts' observations are host tensors
                 row.update(evaluate(policy, step))
                 torch.set_num_threads(cfg.threads)
-                policy.train()
+                policy.to(device).train()
             rows.append(row)
             if metrics is not None:
                 metrics.log({"run": desc, **row})
     torch.set_num_threads(outer_threads)
-    policy.eval()
+    policy.eval().to("cpu")
     if metrics is not None:
         metrics.close()
     return rows

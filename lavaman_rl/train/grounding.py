@@ -22,6 +22,7 @@ from lavaman_rl import keys
 from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.core.sampling import uniform_buffer
 from lavaman_rl.data.grounding import backbone_features, collate
+from lavaman_rl.core.device import resolve_device, to_device
 from lavaman_rl.modules import encoder_fusion, save_lavaman
 from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head, save_box_head
 
@@ -36,6 +37,7 @@ class GroundingConfig:
     freeze_backbone: bool = True
     seed: int = 0
     log_every: int = 50
+    device: str = "auto"  # "auto" (CUDA when present) | "cpu" | "cuda[:i]"
 
 
 def box_loss(pred: torch.Tensor, target: torch.Tensor, giou_weight: float) -> torch.Tensor:
@@ -47,9 +49,11 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
     Returns ``(backbone, head)``; writes ``metrics.jsonl``, the head (``save_box_head``, loadable by
     ``load_box_head``) and, when the backbone was fine-tuned, ``backbone/`` (``save_lavaman``) to ``out_dir``."""
     torch.manual_seed(cfg.seed)
+    device = resolve_device(cfg.device)
+    model.to(device)
     backbone = encoder_fusion(model)
     c = model.config  # FUSED_TEXT: projected to the width by the "cross" fusion, at the text width by "biattn"
-    head = make_box_head(c.width, hidden=cfg.hidden, text_width=c.width if c.fusion_block == "cross" else c.text_dim)
+    head = make_box_head(c.width, hidden=cfg.hidden, text_width=c.width if c.fusion_block == "cross" else c.text_dim).to(device)
     params = list(head.parameters())
     if cfg.freeze_backbone:
         backbone.eval()
@@ -71,10 +75,10 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
     bar = tqdm(range(cfg.steps), desc="grounding head", leave=False)
     for step in bar:
         if cfg.freeze_backbone:
-            td = batches.sample().exclude("index")
+            td = to_device(batches.sample().exclude("index"), device)
         else:
             idx = batches.sample()["example"].tolist()
-            td = backbone(collate([train_set[int(i)] for i in idx]))
+            td = backbone(to_device(collate([train_set[int(i)] for i in idx]), device))
         pred = head(td).get(keys.GROUNDING_PRED)
         loss = box_loss(pred, td.get(keys.GROUNDING_BOX), cfg.giou_weight)
         opt.zero_grad(set_to_none=True)

@@ -42,6 +42,7 @@ from tqdm import tqdm
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.core.metrics_log import MetricsLog, read_metrics
+from lavaman_rl.core.device import resolve_device
 from lavaman_rl.core.precision import autocast_dtype
 from lavaman_rl.core.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
 from lavaman_rl.core.schedules import warmup_cosine
@@ -152,7 +153,7 @@ def init_distributed(device: str = "auto") -> DistInfo:
     """Join the ``torchrun`` process group when ``WORLD_SIZE > 1`` (NCCL on GPU, gloo on CPU)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     local = int(os.environ.get("LOCAL_RANK", "0"))
-    use_cuda = torch.cuda.is_available() if device == "auto" else device.startswith("cuda")
+    use_cuda = resolve_device(device).type == "cuda"
     dev = torch.device(f"cuda:{local}") if use_cuda else torch.device("cpu")
     if use_cuda:
         torch.cuda.set_device(dev)

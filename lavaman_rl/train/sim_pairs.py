@@ -58,16 +58,22 @@ def rollout_demos(task: str, store: DemoStore, seeds: list[int], split: str = "t
     return added, [r["seed"] for r in recs if r.get("unbuildable")]
 
 
+def converted_by_task(pairs_root: str | os.PathLike) -> dict[str, set[int]]:
+    """``{task: seeds whose episodes already have their pairs in pairs_root}`` (one pass over the shards)."""
+    seen: dict[str, set[int]] = {}
+    legacy = Path(pairs_root) / "sim_episodes"
+    if legacy.is_dir():
+        for f in legacy.glob("*.json"):
+            seen.setdefault(f.stem, set()).update(json.loads(f.read_text()))
+    for origin in shard_origins(pairs_root):
+        if "task" in origin:
+            seen.setdefault(origin["task"], set()).update(origin.get("seeds", []))
+    return seen
+
+
 def converted_seeds(pairs_root: str | os.PathLike, task: str) -> set[int]:
     """Seeds of ``task`` whose episodes already have their pairs in ``pairs_root``."""
-    seen = set()
-    legacy = Path(pairs_root) / "sim_episodes" / f"{task}.json"
-    if legacy.is_file():
-        seen |= set(json.loads(legacy.read_text()))
-    for origin in shard_origins(pairs_root):
-        if origin.get("task") == task:
-            seen |= set(origin.get("seeds", []))
-    return seen
+    return converted_by_task(pairs_root).get(task, set())
 
 
 def sim_pairs_task(pairs_root: str, demo_root: str, task: str, split: str, mode: str, seeds: list[int]) -> dict:
@@ -87,8 +93,9 @@ def write_seed_record(pairs_root: str | os.PathLike, purpose: str, split: str, m
     """``pairs_root/seeds.json``: per task, the seeds whose pairs the root holds (``[[first, last], ...]``),
     with the purpose, split and mode they were generated for. Rebuilt from the shards' origins."""
     tasks = sorted({o["task"] for o in shard_origins(pairs_root) if "task" in o})
+    done = converted_by_task(pairs_root)
     rec = {"purpose": purpose, "split": split, "mode": mode,
-           "tasks": {t: {"n_seeds": len(s := converted_seeds(pairs_root, t)), "spans": seed_spans(s)} for t in tasks}}
+           "tasks": {t: {"n_seeds": len(done[t]), "spans": seed_spans(done[t])} for t in tasks}}
     atomic_write_text(Path(pairs_root) / "seeds.json", json.dumps(rec, indent=1))
     return rec
 
@@ -107,8 +114,10 @@ def generate_sim_pairs(pairs_root: str | os.PathLike, demo_root: str | os.PathLi
     pairs_root, demo_root = Path(pairs_root).absolute(), Path(demo_root).absolute()
     pairs_root.mkdir(parents=True, exist_ok=True)
     ex = executor or Executor(workers=workers, progress=True)
+    done = converted_by_task(pairs_root)  # chunks whose every seed is converted need no process
     tasks = [(str(pairs_root), str(demo_root), task, split, mode, chunk)
-             for task, n in episodes.items() for chunk in seed_chunks(range(seed, seed + int(n)), seeds_per_task)]
+             for task, n in episodes.items() for chunk in seed_chunks(range(seed, seed + int(n)), seeds_per_task)
+             if not {int(x) for x in chunk} <= done.get(task, set())]
     reports = run_tasks(sim_pairs_task, tasks, ex, desc="simulator pairs")
     close_cached_env()  # the environment of tasks run in this process
     write_seed_record(pairs_root, purpose, split, mode)

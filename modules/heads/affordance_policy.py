@@ -35,8 +35,10 @@ class AffordancePolicy(TensorDictModuleBase):
 
     Accepts unbatched env observations (``[3, H, W]``) or batched ones (``[B, 3, H, W]``). Deterministic
     (argmax of the pick map, then of the pick-conditioned place map). Also writes the affordance
-    logits and the predicted goal image, for logging. ``bf16=True`` runs the network under CPU bf16
-    autocast (faster on AVX512-BF16 CPUs; argmax ties may resolve differently than in fp32).
+    logits and the predicted goal image, for logging. ``bf16=True`` runs the network under bf16
+    autocast (faster on AVX512-BF16 CPUs and GPUs; argmax ties may resolve differently than in fp32).
+    The network runs on the device of its parameters (``policy.model.to("cuda")``); observations and
+    outputs stay on the host.
     """
 
     in_keys = [keys.OBS_IMAGE, keys.OBS_HEIGHT, keys.INSTRUCTION]
@@ -58,8 +60,10 @@ class AffordancePolicy(TensorDictModuleBase):
             raise ValueError(f"{keys.OBS_IMAGE}: expected [..., 3, {HEIGHT_PX}, {WIDTH_PX}], got {list(image.shape)}")
         was_training = self.model.training
         self.model.eval()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.model(inp)
+        host = image.device
+        dev = next(self.model.parameters()).device  # the network's device; observations come from the host
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=self.bf16):
+            out = self.model(inp.to(dev)).to(host)
         self.model.train(was_training)
         place = out.get(keys.AFFORD_PLACE).float()
         pick_pix = out.get(keys.AFFORD_PICK_PIX)

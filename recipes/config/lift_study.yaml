@@ -25,7 +25,8 @@ mode: seen
 backbones:                     # column -> init: a shipped name, a save_lavaman directory, or null (random init)
   shipped: tiny-tabletop
   scratch: null
-  no_language: tiny-tabletop-no-language
+  # no_language: tiny-tabletop-no-language   # joins once its weights are re-pretrained on the pretraining seed
+  #                                          # range (docs/model_card_tiny_tabletop_no_language.md)
 baseline: scratch
 runs: 3                        # run r: demonstrations r*n_demos ... (r+1)*n_demos - 1 of the store, seed train.seed + r
 n_demos: 10

@@ -11,11 +11,15 @@ defaults:
 out: runs/main_job
 threads: 2
 mode: seen
-tasks: [put-block-in-bowl, packing-objects-seq]   # fine-tuning + evaluation (one model for both tasks): the two
-                               # tasks where the data-efficiency study's val scores at step 300 show the largest lift
-n_demos: 10                    # fine-tuning episodes per task (train seeds 0, 2, 4, ...)
+# Evaluated tasks, fixed by rule before any score: the lift study's task set (recipes/config/lift_study.yaml)
+# without packing-boxes-pairs, the one whose episodes take up to 20 actions (its evaluation alone would
+# exceed the job's 30-minute budget). One model is fine-tuned on all of them.
+tasks: [put-block-in-bowl, packing-objects-seq, packing-objects-inter-seq]
+demo_task: {packing-objects-inter-seq: packing-objects-seq}  # CLIPort: unseen-class tasks train on the seen ones
+n_demos: 10                    # fine-tuning episodes per demo task (train seeds 0, 2, 4, ...)
+pretrain_seed: 1000000         # first pretraining scene (lavaman_rl.data.seeds: never a train, val or test scene)
 pretrain_episodes:             # oracle episodes per task whose sub-goal (start, goal, instruction) pairs pretrain the model
-  put-block-in-bowl: 60        # (no actions used; the first n_demos of each fine-tuning task are the fine-tuning demos)
+  put-block-in-bowl: 60        # (no actions used; seeds from pretrain_seed, disjoint from the fine-tuning demos)
   packing-boxes-pairs: 20
   packing-objects-seq: 20
   stack-block-pyramid-seq: 10

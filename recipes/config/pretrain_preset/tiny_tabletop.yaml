@@ -1,7 +1,8 @@
 # @package _global_
-# The shipped `tiny-tabletop` weights (docs/model_card_tiny_tabletop.md): ~25k simulator pairs from
-# nine tabletop / OOPP tasks, ~600 held-out pairs from val-split scenes of every task and ~500 from
-# OOPP held-out classes, trained on 2 CPU cores.
+# The shipped `tiny-tabletop` weights (docs/model_card_tiny_tabletop.md): ~24k simulator pairs from
+# nine tabletop / OOPP tasks (scenes of the pretraining seed range only, lavaman_rl.data.seeds), ~540
+# held-out pairs from held-out pretext scenes of every task and ~440 from OOPP held-out classes,
+# trained on 2 CPU cores (8,000 steps of the 12,000-step schedule: pretrain.stop_after=8000).
 data:
   generate:
     workers: 2
