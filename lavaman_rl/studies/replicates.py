@@ -103,7 +103,7 @@ def _val_scores(ckpts: list[Path], task: str, n_val: int, mode: str | None, cach
 
     val = read_json(cache, "val scores", missing={})
     for c in ckpts:
-        if c.name not in val:
+        if val.get(c.name, {}).get("n_episodes") != n_val:
             res = evaluate_checkpoint(c, [task], "val", n_val, mode=mode, method=f"val:{c.name}", progress=progress)
             val[c.name] = {"score": res[task]["score"], "n_episodes": res[task]["n_episodes"]}
             write_json(val, cache)
