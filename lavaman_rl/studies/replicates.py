@@ -18,6 +18,7 @@ from the records alone.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -67,8 +68,6 @@ class Replicate:
 def weights_sha256(init: str | None) -> str | None:
     """SHA-256 of the backbone weights ``init`` names (a shipped name or a ``save_lavaman`` directory),
     None for a random init: a record says which weights it measured, so replacing them supersedes it."""
-    import hashlib
-
     from lavaman_rl.modules.zoo import is_shipped_name, shipped_dir
 
     if init is None:
@@ -76,7 +75,17 @@ def weights_sha256(init: str | None) -> str | None:
     path = (shipped_dir(init) if is_shipped_name(init) else Path(init)) / "model.safetensors"
     if not path.is_file():
         raise FileNotFoundError(f"backbone weights {init!r}: {path} is missing")
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    st = path.stat()
+    return _file_sha256(str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _file_sha256(path: str, mtime_ns: int, size: int) -> str:
+    """SHA-256 of a file, computed once per (path, modification time, size): every record of a study
+    names the same few weight files."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def record_path(records: str | os.PathLike, cell: Replicate) -> Path:
