@@ -45,11 +45,16 @@ def run_group(group, **kw) -> list[dict]:
     return [run_replicate(c, **kw) for c in group]
 
 
+def settings(cfg: DictConfig) -> dict:
+    """The fine-tuning and backbone settings every record must have been measured with."""
+    return {"train": OmegaConf.to_container(cfg.train), "model": OmegaConf.to_container(cfg.model)}
+
+
 def aggregate(cfg: DictConfig) -> dict:
     records = Path(cfg.records)
     cells = study_cells(cfg, restrict=False)
-    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline)
-    res["status"] = {k: v for k, v in lift_study.status(cells, records).items() if k != "rows"}
+    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline, **settings(cfg))
+    res["status"] = {k: v for k, v in lift_study.status(cells, records, **settings(cfg)).items() if k != "rows"}
     res["config"] = {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k]
                      for k in ("tasks", "backbones", "baseline", "runs", "n_demos", "steps", "save_every", "eval", "train")}
     write_json(res, records / "results.json")
@@ -60,7 +65,7 @@ def aggregate(cfg: DictConfig) -> dict:
 
 
 def print_status(cfg: DictConfig) -> None:
-    st = lift_study.status(study_cells(cfg, restrict=False), Path(cfg.records))
+    st = lift_study.status(study_cells(cfg, restrict=False), Path(cfg.records), **settings(cfg))
     for r in st["rows"]:
         if r["done"]:
             print(f"done  {r['cell']:<58} {r['wall_s'] / 60:6.1f} min  {r['machine']}")
@@ -75,7 +80,7 @@ def print_status(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> None:
     records, work = Path(cfg.records), Path(cfg.work)
     demos_root = Path(cfg.demos_root) if cfg.demos_root else work / "demos"
-    todo = [c for c in study_cells(cfg) if read_record(records, c) is None]
+    todo = [c for c in study_cells(cfg) if read_record(records, c, **settings(cfg)) is None]
     if todo:
         from lavaman_rl.data.collect import collect_oracle_demos
 
@@ -85,8 +90,8 @@ def run(cfg: DictConfig) -> None:
     groups: dict[str, list] = {}
     for c in todo:
         groups.setdefault(c.training, []).append(c)
-    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), train=OmegaConf.to_container(cfg.train),
-              model=OmegaConf.to_container(cfg.model), n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
+    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), **settings(cfg),
+              n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
               mode=cfg.mode, threads=int(cfg.threads))
     bar = tqdm(total=len(todo), desc="cells", dynamic_ncols=True)
     with ProcessPoolExecutor(max(int(cfg.workers), 1), mp_context=mp.get_context("spawn")) as pool:

@@ -85,6 +85,26 @@ def test_a_record_of_other_weights_is_superseded(tmp_path):
         read_record(tmp_path, replace(cell, steps=3))
 
 
+def test_a_record_of_other_fine_tuning_settings_is_refused(tmp_path):
+    """A record measured with a full-resolution head is not read as a cell of a half-resolution study."""
+    from lavaman_rl.studies.replicates import cell_config
+
+    cell = Replicate("scratch", None, "task-a", "task-a", 1, 10, 2, 1)
+    _fake_record(tmp_path, cell, np.random.default_rng(0), 0.5)
+    model = {"preset": "tiny", "image_size": [160, 80]}
+    rec = json.loads(record_path(tmp_path, cell).read_text())
+    rec["train"] = asdict(cell_config(cell, {"map_stride": 1, "seed": 5}))
+    rec["model"] = model
+    write_json(rec, record_path(tmp_path, cell))
+    assert rec["train"]["seed"] == 6 and rec["train"]["steps"] == 2  # the cell's own seed and schedule
+    assert read_record(tmp_path, cell, {"map_stride": 1, "seed": 5}, model) is not None
+    assert read_record(tmp_path, cell) is not None  # no settings given: not checked
+    with pytest.raises(ValueError, match=r"other train settings.*'map_stride': \(1, 2\)"):
+        read_record(tmp_path, cell, {"map_stride": 2, "seed": 5}, model)
+    with pytest.raises(ValueError, match="other model settings"):
+        read_record(tmp_path, cell, {"map_stride": 1, "seed": 5}, {**model, "image_size": [320, 160]})
+
+
 def test_cells_train_on_disjoint_demonstrations_and_write_their_record(tmp_path):
     """Two runs of one scratch cell on the real harness (tiny budgets): own demonstrations, own seed,
     a record with every test episode; a second call reads the record instead of running."""

@@ -297,3 +297,31 @@ def test_oracle_success_20_seeds(lib, task):
     finally:
         env.close()
     assert ok >= 19, (task, ok)
+
+
+def test_memoised_footprints_build_the_same_scene(lib):
+    """A scene built with the footprint memo warm (as when a second checkpoint is scored on the same
+    seed) is the scene built with it empty: the same observation and the same footprints."""
+    from lavaman_rl.envs.oopp import scene
+    from lavaman_rl.envs.tabletop import TabletopEnv
+
+    env = TabletopEnv(task="packing-objects-seq", split="val")
+    try:
+        scene._footprint_points.cache_clear()
+        env.set_seed(7)
+        cold = env.reset()
+        cold_fp = {b: info.footprint.copy() for b, info in env.world.objects.items()}
+        assert scene._footprint_points.cache_info().misses > 0
+        env.set_seed(7)
+        warm = env.reset()
+        assert scene._footprint_points.cache_info().hits >= scene._footprint_points.cache_info().misses
+        assert torch.equal(cold.get(("observation", "image")), warm.get(("observation", "image")))
+        assert torch.equal(cold.get(("observation", "height")), warm.get(("observation", "height")))
+        warm_fp = {b: info.footprint for b, info in env.world.objects.items()}
+        assert cold_fp.keys() == warm_fp.keys()
+        assert all(np.array_equal(cold_fp[b], warm_fp[b]) for b in cold_fp)
+    finally:
+        env.close()
+    fresh = scene._footprint_points.__wrapped__(str(lib.path(lib.instances[0].collision)), 0.8, 7)
+    memo = scene.footprint_points(str(lib.path(lib.instances[0].collision)), 0.8)
+    assert np.array_equal(fresh, memo) and not memo.flags.writeable

@@ -106,33 +106,38 @@ def test_blueprint_names_are_explicit_and_unique():
 # -- tabletop evaluation ---------------------------------------------------------------------------
 class OracleMaps:
     """The env's oracle as an ``AffordancePolicy`` stand-in: one-hot maps at its pick and place pixels,
-    the observation as the predicted goal image."""
+    the observation as the predicted goal image; ``stride`` > 1 writes maps of one cell per stride ×
+    stride pixels (a ``map_stride`` head's)."""
 
-    def __init__(self, env):
+    def __init__(self, env, stride: int = 1):
         self.env = env
+        self.stride = stride
         self.model = SimpleNamespace(backbone=SimpleNamespace(head=SimpleNamespace(to_uint8=lambda x: x.to(torch.uint8))))
 
     def __call__(self, td):
         from lavaman_rl.workspace import xy_to_pixels
 
         td.update(self.env.oracle())
+        s = self.stride
         h, w = td.get(keys.OBS_IMAGE).shape[-2:]
         pick, place = (xy_to_pixels(td.get(k)[None])[0] for k in (keys.ACTION_PICK, keys.ACTION_PLACE))
-        pick_map, place_map = torch.zeros(h, w), torch.zeros(2, h, w)
-        pick_map[pick[0], pick[1]] = place_map[0, place[0], place[1]] = 10.0
+        pick_map, place_map = torch.zeros(h // s, w // s), torch.zeros(2, h // s, w // s)
+        pick_map[pick[0] // s, pick[1] // s] = place_map[0, place[0] // s, place[1] // s] = 10.0
         td.update({keys.AFFORD_PICK: pick_map, keys.AFFORD_PLACE: place_map, keys.AFFORD_PICK_PIX: pick,
                    keys.AFFORD_PLACE_PIX: place, keys.GOAL_PRED: td.get(keys.OBS_IMAGE).float()})
         return td
 
 
-def test_tabletop_episodes_end_with_final_observation_and_totals(tmp_path, one_thread):
+@pytest.mark.parametrize("stride", [1, 2])
+def test_tabletop_episodes_end_with_final_observation_and_totals(tmp_path, one_thread, stride):
+    """Also with half-resolution maps (stride 2): the recorder draws them over the full-size image."""
     from lavaman_rl.envs.tabletop import TabletopEnv
     from lavaman_rl.evaluate.tabletop import run_episode
     from lavaman_rl.viz.rerun_tabletop import TabletopRecorder
 
     env = TabletopEnv("put-block-in-bowl", split="test")
     rec = TabletopRecorder(tmp_path / "eval.rrd")
-    policy = OracleMaps(env)
+    policy = OracleMaps(env, stride)
     results = [run_episode(env, policy, 10001, rec, "lavaman", "put-block-in-bowl"),
                run_episode(env, policy, 10003, rec, "lavaman", "put-block-in-bowl", max_steps=1)]
     env.close()

@@ -88,7 +88,16 @@ def _obj_xy(collision_obj: str) -> np.ndarray:
 
 
 def footprint_points(collision_obj: str, scale: float, n: int = 7) -> np.ndarray:
-    """Local xy points ``[K, 2]`` inside the object's footprint (grid clipped to its xy hull)."""
+    """Local xy points ``[K, 2]`` inside the object's footprint (grid clipped to its xy hull).
+
+    Memoised per (mesh, scale, n): the triangulation is most of an OOPP scene's build time, and an
+    evaluation rebuilds the same scenes for every checkpoint it scores (the same seeds, so the same
+    scales). The cached array is read-only."""
+    return _footprint_points(str(collision_obj), float(scale), int(n))
+
+
+@functools.lru_cache(maxsize=8192)
+def _footprint_points(collision_obj: str, scale: float, n: int) -> np.ndarray:
     from scipy.spatial import Delaunay
 
     xy = _obj_xy(collision_obj) * scale
@@ -99,6 +108,7 @@ def footprint_points(collision_obj: str, scale: float, n: int = 7) -> np.ndarray
         g = g[inside] if inside.sum() >= 4 else g
     except Exception:  # degenerate hull (flat in xy): keep the grid
         pass
+    g.setflags(write=False)
     return g
 
 

@@ -74,9 +74,14 @@ def _record(recorder, policy: AffordancePolicy, td: TensorDictBase, method: str,
         goal = step.get(keys.GOAL_PRED, None)
         goal_u8 = policy.model.backbone.head.to_uint8(goal[None])[0] if goal is not None else None
         pick, place = step.get(keys.AFFORD_PICK).float(), step.get(keys.AFFORD_PLACE).float()
+        pick_prob = torch.softmax(pick.reshape(-1), 0).reshape(pick.shape)
+        place_prob = torch.softmax(place.reshape(-1), 0).reshape(place.shape)
+        stride = height.shape[-2] // pick.shape[-2]  # maps of a map_stride > 1 head: one cell per stride² pixels
+        if stride > 1:
+            pick_prob = pick_prob.repeat_interleave(stride, -2).repeat_interleave(stride, -1)
+            place_prob = place_prob.repeat_interleave(stride, -2).repeat_interleave(stride, -1)
         recorder.log_step(
-            step.get(keys.OBS_IMAGE), height, plain_text(step.get(keys.INSTRUCTION)),
-            torch.softmax(pick.reshape(-1), 0).reshape(pick.shape), torch.softmax(place.reshape(-1), 0).reshape(place.shape),
+            step.get(keys.OBS_IMAGE), height, plain_text(step.get(keys.INSTRUCTION)), pick_prob, place_prob,
             tuple(pick_pix.tolist()), tuple(place_pix.tolist()), pick_xyz, place_xyz, reward,
             bool(nxt.get(keys.SUCCESS).item()), goal_pred=goal_u8, pixel_to_world=_grid_xyz,
         )

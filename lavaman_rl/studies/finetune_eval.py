@@ -54,7 +54,7 @@ def finetune_and_evaluate(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model = build_model(init, preset, text_encoder, tuple(image_size), freeze_backbone=train_cfg.freeze_backbone,
-                        model_overrides=model_overrides, place_head=train_cfg.place_head)
+                        model_overrides=model_overrides, **train_cfg.head_options())
     data = AffordanceDemos(stores, max_episodes=max_episodes)
     finetune(model, data, train_cfg, out, progress=progress, desc=f"finetune {method}", logger=logger)
     ckpts = list_checkpoints(out / "checkpoints")

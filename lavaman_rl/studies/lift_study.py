@@ -24,7 +24,7 @@ from lavaman_rl.evaluate import study_stats
 from lavaman_rl.evaluate.tables import format_score
 from lavaman_rl.studies.replicates import Replicate, paired_runs, read_record, scores
 
-__all__ = ["cells", "records_of", "status", "summarise", "markdown", "plot", "TARGETS"]
+__all__ = ["cells", "records_of", "status", "summarise", "summarise_records", "markdown", "plot", "TARGETS"]
 
 # issue targets at 10 demonstrations: lift >= 15 points, its interval above +5, P(improvement) >= 0.75, >= 3 runs
 TARGETS = {"min_lift": 15.0, "min_lift_lower": 5.0, "min_p_improvement": 0.75, "min_runs": 3}
@@ -37,20 +37,23 @@ def cells(backbones: dict, tasks: list[str], demo_task: dict, runs: int, n_demos
             for r in range(runs) for task in tasks for name, init in backbones.items()]
 
 
-def records_of(cells_: list[Replicate], records: str | os.PathLike) -> dict[str, dict[tuple[str, int], dict]]:
-    """``{backbone: {(task, run): record}}`` of the cells that have one."""
+def records_of(cells_: list[Replicate], records: str | os.PathLike, train: dict | None = None,
+               model: dict | None = None) -> dict[str, dict[tuple[str, int], dict]]:
+    """``{backbone: {(task, run): record}}`` of the cells that have one (``read_record``: with ``train`` /
+    ``model``, a record of other settings is an error)."""
     out: dict[str, dict] = {}
     for c in cells_:
-        if (rec := read_record(records, c)) is not None:
+        if (rec := read_record(records, c, train, model)) is not None:
             out.setdefault(c.backbone, {})[c.task, c.run] = rec
     return out
 
 
-def status(cells_: list[Replicate], records: str | os.PathLike) -> dict:
+def status(cells_: list[Replicate], records: str | os.PathLike, train: dict | None = None,
+           model: dict | None = None) -> dict:
     """``{done, left, wall_s_done, estimate_s_left, rows}``; a left cell's estimate is the mean wall time
     of the done cells of its task (train + val + test; a cell whose training another one shares costs
     its val + test only), else of all done cells."""
-    recs = {c: read_record(records, c) for c in cells_}
+    recs = {c: read_record(records, c, train, model) for c in cells_}
     done = [c for c in cells_ if recs[c] is not None]
     cost = {c: sum(recs[c]["wall_s"].values()) for c in done}
     by_task: dict[str, list[float]] = {}
@@ -71,11 +74,17 @@ def status(cells_: list[Replicate], records: str | os.PathLike) -> dict:
 
 
 def summarise(cells_: list[Replicate], records: str | os.PathLike, tasks: list[str], baseline: str = "scratch",
-              reps: int = study_stats.REPS) -> dict:
+              reps: int = study_stats.REPS, train: dict | None = None, model: dict | None = None) -> dict:
     """Statistics of the finished runs: a backbone counts the runs it has for every task; a comparison
     with ``baseline`` counts the runs both have (paired)."""
-    recs = records_of(cells_, records)
-    backbones = list(dict.fromkeys(c.backbone for c in cells_))
+    recs = records_of(cells_, records, train, model)
+    return summarise_records(recs, list(dict.fromkeys(c.backbone for c in cells_)), tasks, baseline, reps)
+
+
+def summarise_records(recs: dict[str, dict[tuple[str, int], dict]], backbones: list[str], tasks: list[str],
+                      baseline: str = "scratch", reps: int = study_stats.REPS) -> dict:
+    """``summarise`` of records already read: ``{backbone: {(task, run): record}}``, each record with
+    ``test.episodes``, ``demos.seeds``, ``val.scores``, ``checkpoint`` and ``machine``."""
     out: dict = {"tasks": list(tasks), "baseline": baseline, "backbones": {}, "lift": {}}
     for b in backbones:
         mine = recs.get(b, {})

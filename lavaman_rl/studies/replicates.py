@@ -33,7 +33,7 @@ from lavaman_rl.core.precision import autocast_dtype, machine_info
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
 
-__all__ = ["Replicate", "record_path", "read_record", "run_replicate", "scores", "paired_runs"]
+__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "run_replicate", "scores", "paired_runs"]
 
 RECORD_VERSION = 1
 
@@ -92,31 +92,58 @@ def record_path(records: str | os.PathLike, cell: Replicate) -> Path:
     return Path(records) / f"{cell.name}.json"
 
 
-def read_record(records: str | os.PathLike, cell: Replicate) -> dict | None:
-    """The cell's record, None when it has none; a record of another configuration or of other
-    backbone weights than ``cell.init`` names now is an error."""
+def cell_config(cell: Replicate, train: dict):
+    """The ``FinetuneConfig`` a cell trains with: the study's ``train`` settings, the cell's steps and
+    checkpoint interval, seed ``train.seed + run``."""
+    from lavaman_rl.train.affordance import FinetuneConfig
+
+    return FinetuneConfig(**{**train, "steps": cell.steps, "save_every": cell.save_every,
+                             "seed": int(train.get("seed", 0)) + cell.run})
+
+
+def read_record(records: str | os.PathLike, cell: Replicate, train: dict | None = None,
+                model: dict | None = None) -> dict | None:
+    """The cell's record, None when it has none; a record of another cell, of other backbone weights
+    than ``cell.init`` names now or (when given) of other fine-tuning settings ``train`` or backbone
+    settings ``model`` than the study's now is an error."""
     path = record_path(records, cell)
     rec = read_json(path, "cell record", missing=None)
-    if rec is not None and rec["cell"] != asdict(cell):
+    if rec is None:
+        return None
+    if rec["cell"] != asdict(cell):
         raise ValueError(f"{path}: recorded for {rec['cell']}, the study now asks for {asdict(cell)}; move the old "
                          f"records away or restore the configuration")
-    if rec is not None and rec["init_sha256"] != weights_sha256(cell.init):
+    for name, want in (("train", None if train is None else asdict(cell_config(cell, train))), ("model", model)):
+        if want is not None and rec[name] != json.loads(json.dumps(want)):
+            diff = {k: (rec[name].get(k), v) for k, v in json.loads(json.dumps(want)).items() if rec[name].get(k) != v}
+            raise ValueError(f"{path}: recorded with other {name} settings (recorded, now): {diff}; move the old "
+                             f"records away or restore the configuration")
+    if rec["init_sha256"] != weights_sha256(cell.init):
         raise ValueError(f"{path}: measured backbone weights with SHA-256 {rec['init_sha256']}, but {cell.init!r} now "
                          f"holds other weights; that record is superseded (move it away to re-run the cell)")
     return rec
 
 
-def _val_scores(ckpts: list[Path], task: str, n_val: int, mode: str | None, cache: Path, progress: bool) -> dict:
-    """``{checkpoint: val score}`` on the first ``n_val`` val seeds, resumed from ``cache``."""
+def val_scores(ckpts: list[Path], tasks: list[str], n_val: int, mode: str | None, cache: Path,
+               progress: bool = False) -> dict[str, dict[str, float]]:
+    """``{checkpoint: {task: val score}}`` on the first ``n_val`` val seeds of each task, resumed from
+    ``cache`` (a JSON file rewritten after every checkpoint: a crash loses one checkpoint's work)."""
     from lavaman_rl.evaluate.tabletop import evaluate_checkpoint
 
     val = read_json(cache, "val scores", missing={})
     for c in ckpts:
-        if val.get(c.name, {}).get("n_episodes") != n_val:
-            res = evaluate_checkpoint(c, [task], "val", n_val, mode=mode, method=f"val:{c.name}", progress=progress)
-            val[c.name] = {"score": res[task]["score"], "n_episodes": res[task]["n_episodes"]}
+        have = val.get(c.name, {})
+        missing = [t for t in tasks if have.get(t, {}).get("n_episodes") != n_val]
+        if missing:
+            res = evaluate_checkpoint(c, missing, "val", n_val, mode=mode, method=f"val:{c.name}", progress=progress)
+            val[c.name] = {**have, **{t: {"score": res[t]["score"], "n_episodes": res[t]["n_episodes"]} for t in missing}}
             write_json(val, cache)
-    return val
+    return {c.name: {t: val[c.name][t]["score"] for t in tasks} for c in ckpts}
+
+
+def best_checkpoint(ckpts: list[Path], val: dict[str, dict[str, float]]) -> Path:
+    """The checkpoint with the best val score averaged over its tasks, the latest on ties."""
+    return max(ckpts, key=lambda c: (sum(val[c.name].values()) / len(val[c.name]), int(c.name[5:])))
 
 
 def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.PathLike, demos_root: str | os.PathLike,
@@ -129,9 +156,9 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
     from lavaman_rl.evaluate.tabletop import evaluate_policy
     from lavaman_rl.modules.heads.affordance import load_affordance
     from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
-    from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, build_model, finetune
+    from lavaman_rl.train.affordance import AffordanceDemos, build_model, finetune
 
-    if (rec := read_record(records, cell)) is not None:
+    if (rec := read_record(records, cell, train, model)) is not None:
         return rec
     torch.set_num_threads(int(threads))
     store = DemoStore(Path(demos_root) / cell.demo_task)
@@ -140,15 +167,14 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
         raise ValueError(f"{cell.name}: {store.root} holds {len(store)} episodes; run {cell.run} needs episodes "
                          f"{cell.first_episode}…{need - 1}")
     metas = store.metas()[cell.first_episode:need]
-    cfg = FinetuneConfig(**{**train, "steps": cell.steps, "save_every": cell.save_every,
-                            "seed": int(train.get("seed", 0)) + cell.run})
+    cfg = cell_config(cell, train)
     train_dir, cell_dir = Path(work) / cell.training, Path(work) / cell.name
     cell_dir.mkdir(parents=True, exist_ok=True)
     wall = {}
     t = time.time()
     net = build_model(cell.init, model["preset"], model.get("text_encoder", "minilm"), tuple(model["image_size"]),
                       freeze_backbone=cfg.freeze_backbone, model_overrides=model.get("overrides"),
-                      place_head=cfg.place_head)
+                      **cfg.head_options())
     data = AffordanceDemos([store], max_episodes=cell.n_demos, first_episode=cell.first_episode)
     finetune(net, data, cfg, train_dir, progress=progress, desc=f"finetune {cell.training}")
     wall["train_s"] = time.time() - t  # ~0 when the training was another cell's
@@ -156,9 +182,9 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
     if not ckpts or int(ckpts[-1].name[5:]) < cell.steps:
         raise RuntimeError(f"{cell.name}: {train_dir} has no checkpoint at step {cell.steps}")
     t = time.time()
-    val = _val_scores(ckpts, cell.task, n_val, mode, cell_dir / "val.json", progress)
+    val = val_scores(ckpts, [cell.task], n_val, mode, cell_dir / "val_scores.json", progress)
     wall["val_s"] = time.time() - t
-    best = max(ckpts, key=lambda c: (val[c.name]["score"], int(c.name[5:])))  # the latest on ties
+    best = best_checkpoint(ckpts, val)
     t = time.time()
     episodes = cell_dir / "episodes.jsonl"
     episodes.unlink(missing_ok=True)
@@ -175,7 +201,7 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
         "mode": mode,
         "demos": {"store_task": cell.demo_task, "episodes": [cell.first_episode, need - 1],
                   "seeds": [int(m["seed"]) for m in metas], "fingerprint": store.fingerprint(cell.n_demos, first=cell.first_episode)},
-        "val": {"n_episodes": n_val, "scores": {k: v["score"] for k, v in sorted(val.items())}},
+        "val": {"n_episodes": n_val, "scores": {k: v[cell.task] for k, v in sorted(val.items())}},
         "checkpoint": best.name,
         "test": {"score": res[cell.task]["score"], "success_rate": res[cell.task]["success_rate"],
                  "unbuildable_seeds": res[cell.task].get("unbuildable_seeds", []),

@@ -88,6 +88,7 @@ class FinetuneConfig:
     log_every: int = 10
     seed: int = 0
     place_head: str = "expanded"  # "expanded" (the paper's 36-channel map) | "transport" (CLIPort's)
+    map_stride: int = 1  # pixels per side of an affordance-map cell: 1 full resolution (the paper's), 2 half
     goal_loss: float = 0.0  # weight of the auxiliary pretext loss on (observation, next observation); 0: off
     freeze_goal: bool = False  # keep the backbone's decoder and goal-image head frozen
     device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda[:i]" (lavaman_rl.core.device)
@@ -97,8 +98,14 @@ class FinetuneConfig:
             raise ValueError(f"place_head: expected one of {PLACE_HEADS}, got {self.place_head!r}")
         if self.amp not in ("auto", "bf16", "fp32"):
             raise ValueError(f"amp: expected 'auto', 'bf16' or 'fp32', got {self.amp!r}")
+        if self.map_stride < 1:
+            raise ValueError(f"map_stride: expected a positive integer, got {self.map_stride}")
         if self.goal_loss < 0:
             raise ValueError(f"goal_loss: expected a weight >= 0, got {self.goal_loss}")
+
+    def head_options(self) -> dict:
+        """The ``AffordanceHeadConfig`` fields this config sets (``build_model(..., **cfg.head_options())``)."""
+        return {"place_head": self.place_head, "map_stride": self.map_stride}
 
 
 class AffordanceDemos:
@@ -205,11 +212,13 @@ def build_model(
 
 
 def affordance_loss(td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
-    """Cross-entropy of pick logits over H·W and place logits over R·H·W against the labels in ``td``."""
+    """Cross-entropy of pick logits over the map's cells and place logits over R × the cells against the
+    labels in ``td`` (pixels; a map ``s`` times smaller than ``OBS_IMAGE`` takes cell ``pixel // s``)."""
     pick = td.get(keys.AFFORD_PICK).float()
     place = td.get(keys.AFFORD_PLACE).float()
     b, r, h, w = place.shape
-    lp, lq, rot = td.get(keys.LABEL_PICK), td.get(keys.LABEL_PLACE), td.get(keys.LABEL_ROT)
+    stride = td.get(keys.OBS_IMAGE).shape[-2] // h
+    lp, lq, rot = td.get(keys.LABEL_PICK) // stride, td.get(keys.LABEL_PLACE) // stride, td.get(keys.LABEL_ROT)
     pick_t = lp[:, 0] * w + lp[:, 1]
     place_t = rot * (h * w) + lq[:, 0] * w + lq[:, 1]
     return F.cross_entropy(pick.reshape(b, -1), pick_t), F.cross_entropy(place.reshape(b, -1), place_t)
@@ -283,9 +292,10 @@ def finetune(
     torch.manual_seed(cfg.seed)
     random.seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    if model.head.cfg.place_head != cfg.place_head:
-        raise ValueError(f"cfg.place_head={cfg.place_head!r} but the model's head is {model.head.cfg.place_head!r}; "
-                         "build the model with build_model(..., place_head=cfg.place_head)")
+    for name, want in cfg.head_options().items():
+        if getattr(model.head.cfg, name) != want:
+            raise ValueError(f"cfg.{name}={want!r} but the model's head is {getattr(model.head.cfg, name)!r}; "
+                             "build the model with build_model(..., **cfg.head_options())")
     if cfg.freeze_backbone and not model.freeze_backbone:
         model.freeze_backbone = True
         model.backbone.requires_grad_(False)

@@ -12,6 +12,11 @@ a residual 3×3 conv block. The place branch is conditioned on the pick (its dec
 every cell and a marker channel at the pick pixel), so the placement and rotation follow the object
 picked; during training the pick is the demonstrated one, at inference the argmax of the pick map.
 
+``map_stride=s`` (default 1, the paper's full resolution) runs the whole head on the image
+area-pooled to ``H/s × W/s`` and writes its maps at that size, one cell per ``s × s`` pixels: a
+step costs ~1/s² of the convolutions, the labels become cells (``pixel // s``) and the chosen cell's
+centre is the action's pixel (``cells_to_pixels``).
+
 ``place_head="transport"`` replaces the expanded place map with CLIPort's transport (rotated crops
 around the pick cross-correlated with a key map, ``modules/heads/transport.py``); both write the same
 ``[B, R, H, W]`` place logits and are trained, saved and evaluated by the same code.
@@ -87,7 +92,9 @@ class AffordanceHeadConfig:
     320×160 map or patch 8 on a 160×80 copy of it, 32 for patch 16 on a 160×80 copy).
     ``place_head``: ``"expanded"`` (one 1×1 conv to ``rotations`` channels, the paper's) or
     ``"transport"`` (CLIPort's: ``crop_size`` px crops around the pick, rotated ``rotations`` times,
-    correlated with a ``transport_dim``-channel key map at 1/``transport_stride`` resolution)."""
+    correlated with a ``transport_dim``-channel key map at 1/``transport_stride`` resolution).
+    ``map_stride``: image pixels per side of a map cell (1: maps at full resolution; 2: at half
+    resolution, ~4× fewer operations; the expanded place head only)."""
 
     def __init__(
         self,
@@ -100,12 +107,19 @@ class AffordanceHeadConfig:
         crop_size: int = 64,
         transport_dim: int = 3,
         transport_stride: int = 2,
+        map_stride: int = 1,
     ):
         if len(channels) != 4:
             raise ValueError(f"channels: expected 4 stage widths, got {channels}")
         h, w = image_size
         if h % cell_size or w % cell_size:
             raise ValueError(f"image_size {image_size} is not divisible by cell_size {cell_size}")
+        if map_stride < 1 or h % map_stride or w % map_stride or cell_size % map_stride:
+            raise ValueError(f"map_stride {map_stride}: must be a positive integer dividing image_size {image_size} "
+                             f"and cell_size {cell_size}")
+        if map_stride > 1 and place_head != "expanded":
+            raise ValueError(f"map_stride {map_stride}: only the expanded place head has a stride option "
+                             f"(place_head={place_head!r} needs map_stride=1)")
         if place_head not in PLACE_HEADS:
             raise ValueError(f"place_head: expected one of {PLACE_HEADS}, got {place_head!r}")
         if transport_stride < 1 or h % transport_stride or w % transport_stride or crop_size % (2 * transport_stride):
@@ -120,6 +134,12 @@ class AffordanceHeadConfig:
         self.crop_size = int(crop_size)
         self.transport_dim = int(transport_dim)
         self.transport_stride = int(transport_stride)
+        self.map_stride = int(map_stride)
+
+    @property
+    def map_size(self) -> tuple[int, int]:
+        """Height and width of the maps the head writes: ``image_size // map_stride``."""
+        return self.image_size[0] // self.map_stride, self.image_size[1] // self.map_stride
 
     def to_dict(self) -> dict:
         return {
@@ -132,6 +152,7 @@ class AffordanceHeadConfig:
             "crop_size": self.crop_size,
             "transport_dim": self.transport_dim,
             "transport_stride": self.transport_stride,
+            "map_stride": self.map_stride,
         }
 
     @classmethod
@@ -147,6 +168,7 @@ class AffordanceHeadConfig:
             crop_size=d.get("crop_size", 64),
             transport_dim=d.get("transport_dim", 3),
             transport_stride=d.get("transport_stride", 2),
+            map_stride=d.get("map_stride", 1),
         )
 
 
@@ -172,13 +194,14 @@ class _Stage(nn.Module):
 
 
 class _Trunk(nn.Module):
-    """Patch-grid features ``[B, Dd, h, w]`` + skip ``[B, Cs, H, W]`` → ``[B, C_last, H, W]``."""
+    """Patch-grid features ``[B, Dd, h, w]`` + skip ``[B, Cs, H/s, W/s]`` → ``[B, C_last, H/s, W/s]``
+    (``s = cfg.map_stride``)."""
 
     def __init__(self, cfg: AffordanceHeadConfig, c_skip: int):
         super().__init__()
         ch = cfg.channels
         self.inp = nn.Conv2d(cfg.decoder_width, ch[0], 1)
-        factors = upsample_factors(cfg.cell_size, 4)
+        factors = upsample_factors(cfg.cell_size // cfg.map_stride, 4)
         c_in = [ch[0], ch[0], ch[1], ch[2]]
         self.stages = nn.ModuleList(_Stage(ci, c_skip, co, f) for ci, co, f in zip(c_in, ch, factors))
 
@@ -196,8 +219,9 @@ class AffordanceHead(TensorDictModuleBase):
     uint8 ``[B, 3, H, W]``, ``keys.OBS_HEIGHT`` float ``[B, 1, H, W]`` (metres), ``keys.GOAL_PRED``
     float ``[B, 3, h, w]`` (optional, any size, resized to H×W; zeros when absent) and ``keys.AFFORD_PICK_PIX`` long ``[B, 2]``
     (row, col) of the pick to condition the place map on (optional; argmax of the pick map when
-    absent). Writes ``keys.AFFORD_PICK`` ``[B, H, W]`` and ``keys.AFFORD_PLACE`` ``[B, R, H, W]``
-    logits (softmax over H·W and over R·H·W respectively) and ``keys.AFFORD_PICK_PIX`` if absent.
+    absent). Writes ``keys.AFFORD_PICK`` ``[B, H/s, W/s]`` and ``keys.AFFORD_PLACE`` ``[B, R, H/s, W/s]``
+    logits (softmax over the cells and over R × the cells; ``s = cfg.map_stride``, 1 by default) and
+    ``keys.AFFORD_PICK_PIX`` (pixels) if absent.
     """
 
     in_keys = [keys.DECODED, keys.OBS_IMAGE, keys.OBS_HEIGHT]
@@ -232,8 +256,11 @@ class AffordanceHead(TensorDictModuleBase):
         return decoded.transpose(1, 2).reshape(b, d, gh, gw)
 
     def _skip(self, image: torch.Tensor, height: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:
+        """Image ``[B, 3, H, W]``, height ``[B, 1, H, W]``, goal ``[B, 3, h', w']`` or None → skip input
+        ``[B, 7, H/s, W/s]`` (area-pooled when ``s = map_stride > 1``)."""
         b = image.shape[0]
         h, w = self.cfg.image_size
+        s = self.cfg.map_stride
         if image.shape[1:] != (3, h, w) or height.shape[1:] != (1, h, w):
             raise ValueError(
                 f"{keys.OBS_IMAGE}/{keys.OBS_HEIGHT}: expected [B, 3, {h}, {w}] and [B, 1, {h}, {w}], "
@@ -242,31 +269,36 @@ class AffordanceHead(TensorDictModuleBase):
         dtype = self.pick_out.weight.dtype
         rgb = normalize(image, "centered").to(dtype) if image.dtype == torch.uint8 else image.to(dtype)
         hgt = height.to(dtype) * _HEIGHT_SCALE
+        if s > 1:
+            rgb, hgt = F.avg_pool2d(rgb, s), F.avg_pool2d(hgt, s)
+        mh, mw = self.cfg.map_size
         if goal is None:
-            goal = torch.zeros(b, 3, h, w, dtype=dtype, device=image.device)
-        elif tuple(goal.shape[-2:]) != (h, w):  # predicted at the backbone's input size
-            goal = F.interpolate(goal.to(dtype), size=(h, w), mode="bilinear", align_corners=False)
+            goal = torch.zeros(b, 3, mh, mw, dtype=dtype, device=image.device)
+        elif tuple(goal.shape[-2:]) != (mh, mw):  # predicted at the backbone's input size
+            goal = F.interpolate(goal.to(dtype), size=(mh, mw), mode="bilinear", align_corners=False)
         return torch.cat([rgb, hgt, goal.to(dtype)], dim=1)
 
     def pick_logits(self, grid: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        """``[B, Dd, h, w]``, ``[B, 7, H, W]`` → pick logits ``[B, H, W]``."""
+        """``[B, Dd, h, w]``, ``[B, 7, H/s, W/s]`` → pick logits ``[B, H/s, W/s]``."""
         return self.pick_out(self.pick_trunk(grid, skip))[:, 0]
 
     def place_logits(self, grid: torch.Tensor, skip: torch.Tensor, pick_pix: torch.Tensor) -> torch.Tensor:
-        """Place logits ``[B, R, H, W]`` conditioned on ``pick_pix`` long ``[B, 2]`` (row, col)."""
+        """Place logits ``[B, R, H/s, W/s]`` conditioned on ``pick_pix`` long ``[B, 2]`` (row, col in pixels)."""
         b = grid.shape[0]
         h, w = self.cfg.image_size
         p = self.cfg.cell_size
+        s = self.cfg.map_stride
         rows = pick_pix[:, 0].clamp(0, h - 1)
         cols = pick_pix[:, 1].clamp(0, w - 1)
         cell = grid[torch.arange(b, device=grid.device), :, rows // p, cols // p]  # [B, Dd]
         if self.cfg.place_head == "transport":
             return self.transport_logits(grid, skip, torch.stack([rows, cols], -1), cell)
         grid = grid + self.pick_cond(cell)[:, :, None, None]
-        r = torch.arange(h, device=skip.device)
-        c = torch.arange(w, device=skip.device)
-        near_r = (r[None, :] - rows[:, None]).abs() <= p // 2  # [B, H]
-        near_c = (c[None, :] - cols[:, None]).abs() <= p // 2  # [B, W]
+        mh, mw = self.cfg.map_size
+        r = torch.arange(mh, device=skip.device)
+        c = torch.arange(mw, device=skip.device)
+        near_r = (r[None, :] - rows[:, None] // s).abs() <= p // s // 2  # [B, H/s]
+        near_c = (c[None, :] - cols[:, None] // s).abs() <= p // s // 2  # [B, W/s]
         marker = (near_r[:, None, :, None] & near_c[:, None, None, :]).to(skip.dtype)  # patch-sized square
         return self.place_out(self.place_trunk(grid, torch.cat([skip, marker], dim=1)))
 
@@ -289,16 +321,21 @@ class AffordanceHead(TensorDictModuleBase):
             out = F.interpolate(out, scale_factor=s, mode="bilinear", align_corners=False)
         return out
 
+    def cells_to_pixels(self, rc: torch.Tensor) -> torch.Tensor:
+        """Map cells (row, col) long ``[..., 2]`` → the pixel at each cell's centre (identity at stride 1)."""
+        s = self.cfg.map_stride
+        return rc * s + s // 2 if s > 1 else rc
+
     @staticmethod
     def argmax_pick(pick: torch.Tensor) -> torch.Tensor:
-        """Pick logits ``[B, H, W]`` → (row, col) long ``[B, 2]``."""
+        """Pick logits ``[B, H, W]`` → (row, col) long ``[B, 2]`` of the map (cells; ``cells_to_pixels``)."""
         b, h, w = pick.shape
         idx = pick.reshape(b, -1).argmax(-1)
         return torch.stack([idx // w, idx % w], dim=-1)
 
     @staticmethod
     def argmax_place(place: torch.Tensor) -> torch.Tensor:
-        """Place logits ``[B, R, H, W]`` → (rotation, row, col) long ``[B, 3]``."""
+        """Place logits ``[B, R, H, W]`` → (rotation, row, col) long ``[B, 3]`` of the map."""
         b, r, h, w = place.shape
         idx = place.reshape(b, -1).argmax(-1)
         return torch.stack([idx // (h * w), (idx // w) % h, idx % w], dim=-1)
@@ -310,7 +347,7 @@ class AffordanceHead(TensorDictModuleBase):
         pick = self.pick_logits(grid, skip)
         pick_pix = td.get(keys.AFFORD_PICK_PIX, None)
         if pick_pix is None:
-            pick_pix = self.argmax_pick(pick.detach())
+            pick_pix = self.cells_to_pixels(self.argmax_pick(pick.detach()))
             td.set(keys.AFFORD_PICK_PIX, pick_pix)
         td.set(keys.AFFORD_PICK, pick)
         td.set(keys.AFFORD_PLACE, self.place_logits(grid, skip, pick_pix.long()))
@@ -334,7 +371,8 @@ class LavaManAffordance(TensorDictModuleBase):
 
     Reads ``OBS_IMAGE`` uint8 ``[B, 3, H, W]``, ``OBS_HEIGHT`` ``[B, 1, H, W]``, ``INSTRUCTION``
     (B strings) and optionally ``AFFORD_PICK_PIX``; writes ``DECODED``, ``GOAL_PRED`` (at the backbone's
-    input size), ``AFFORD_PICK`` ``[B, H, W]`` and ``AFFORD_PLACE`` ``[B, R, H, W]``. Any goal image in
+    input size), ``AFFORD_PICK`` ``[B, H/s, W/s]`` and ``AFFORD_PLACE`` ``[B, R, H/s, W/s]`` (``s`` the head's
+    ``map_stride``). Any goal image in
     the input is ignored (the goal is what the model imagines). The backbone sees the observation
     resized to ``backbone_size`` (default: one token per ``cell_size`` pixels, e.g. 320×160 for patch 16
     and cell 16, 160×80 for patch 8 and cell 16 or for patch 16 and cell 32); the head works at full

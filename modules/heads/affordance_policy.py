@@ -68,6 +68,7 @@ class AffordancePolicy(TensorDictModuleBase):
         place = out.get(keys.AFFORD_PLACE).float()
         pick_pix = out.get(keys.AFFORD_PICK_PIX)
         k_rc = AffordanceHead.argmax_place(place)
+        k_rc[:, 1:] = self.model.head.cells_to_pixels(k_rc[:, 1:])  # map cells → pixels of the observation
         height = inp.get(keys.OBS_HEIGHT)
         pick_xyz = pixels_to_xyz(pick_pix, height).float()
         place_xyz = pixels_to_xyz(k_rc[:, 1:], height).float()  # z unused by the SE(2) action

@@ -1,0 +1,53 @@
+# The paper's tabletop tables in its protocol, resumable from committed records (python recipes/reproduce.py;
+# docs/reproduce.md). Each cell (backbone x budget x run) is one multi-task fine-tuning, selected on val and
+# tested once; its record is committed under `records`, and a later clone on any machine continues from them:
+#   python recipes/reproduce.py table=1                    # run table 1's cells without a record
+#   python recipes/reproduce.py table=1 action=status      # cells done / left, wall time and the estimate for the rest
+#   python recipes/reproduce.py table=1 action=aggregate   # results.json, table.md, plot from the records only
+#   python recipes/reproduce.py table=2 "only=['10demos/scratch/*']"   # a subset (fnmatch on <n>demos/<backbone>/run<r>)
+defaults:
+  - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
+  - finetune@train: base       # the schema of `train` (FinetuneConfig)
+  - _self_
+  - override hydra/hydra_logging: disabled
+  - override hydra/job_logging: disabled
+table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2)
+action: run                    # run | status | aggregate
+records: docs/results/reproduce   # committed: records/table<k>/<n>demos/<backbone>/run<r>.json and the outputs
+work: runs/reproduce           # checkpoints, val caches, demos (never needed once a record is written)
+demos_root: null               # <root>/<task>/ DemoStores of train seeds 0, 2, 4, ...; null: ${work}/demos
+mode: seen
+backbones:                     # row -> init: a shipped name, a save_lavaman directory, or null (random init)
+  shipped: tiny-tabletop
+  scratch: null
+baseline: scratch
+budgets:                       # demonstrations per training task; run r trains on episodes r*n ... (r+1)*n - 1
+  - {n_demos: 10, runs: 3, steps: 3600, save_every: 900}
+  - {n_demos: 100, runs: 1, steps: 7200, save_every: 1800}
+only: null
+workers: 2                     # cells at once (processes)
+threads: 1                     # torch threads per cell
+train:                         # FinetuneConfig (steps / save_every / seed per run come from the budget)
+  batch_size: 8
+  lr: 5.0e-4
+  backbone_lr: 1.0e-4
+  weight_decay: 1.0e-4
+  warmup_steps: 30
+  grad_clip: 1.0
+  augment: true
+  max_angle: 3.141592653589793
+  max_shift: 0.1
+  amp: auto                    # bf16 on AVX512-BF16 / AMX CPUs, else fp32
+  keep_last: 0
+  seed: 0
+  map_stride: 2                # half-resolution affordance maps (docs/tabletop_finetune.md, "Half-resolution maps")
+eval:
+  n_val: 20                    # val seeds per task and checkpoint (selection on the average over the table's tasks)
+  n_test: 100                  # test seeds per task, read once per cell (the paper's 100)
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

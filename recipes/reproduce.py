@@ -1,0 +1,111 @@
+"""The paper's tabletop tables (Tables 1 and 2) in its protocol: one multi-task model per cell, ≥ 3 runs
+at 10 demonstrations per task, checkpoints chosen on val seeds, test seeds read once, each cell's
+record committed as it lands, the tables rebuilt from the records alone.
+
+    python recipes/reproduce.py table=1                    # every cell of table 1 without a record
+    python recipes/reproduce.py table=1 action=status      # done / left, measured and estimated wall time
+    python recipes/reproduce.py table=1 action=aggregate   # results.json, table.md and a plot from the records
+
+A cell's record (``lavaman_rl.studies.reproduce``) is written the moment it finishes; commit it. Any
+later clone on any machine continues from the records; ``aggregate`` is byte-identical on a rerun.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.data.executors import Executor, run_tasks
+from lavaman_rl.evaluate.tables import write_json
+from lavaman_rl.studies import lift_study, reproduce
+from lavaman_rl.train.configs import register_configs
+
+register_configs()
+
+
+def table_cells(cfg: DictConfig, restrict: bool = True) -> list[reproduce.TableCell]:
+    cells = reproduce.cells(str(cfg.table), OmegaConf.to_container(cfg.backbones), OmegaConf.to_container(cfg.budgets))
+    if cfg.only and restrict:
+        cells = [c for c in cells if any(fnmatch.fnmatch(c.name, p) for p in cfg.only)]
+    return cells
+
+
+def settings(cfg: DictConfig) -> dict:
+    """The fine-tuning and backbone settings every record must have been measured with."""
+    return {"train": OmegaConf.to_container(cfg.train), "model": OmegaConf.to_container(cfg.model)}
+
+
+def aggregate(cfg: DictConfig) -> dict:
+    out = Path(cfg.records) / f"table{cfg.table}"
+    cells = table_cells(cfg, restrict=False)
+    res = reproduce.summarise(cells, cfg.records, cfg.baseline, **settings(cfg))
+    st = reproduce.status(cells, cfg.records, **settings(cfg))
+    res["status"] = {k: v for k, v in st.items() if k != "rows"}
+    res["config"] = {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k]
+                     for k in ("table", "backbones", "baseline", "budgets", "eval", "train", "model", "mode")}
+    write_json(res, out / "results.json")
+    atomic_write_text(out / "table.md", reproduce.markdown(res))
+    for n, b in res["budgets"].items():
+        if b["backbones"]:
+            lift_study.plot(b, out / f"table{cfg.table}_{n}demos.png")
+    return res
+
+
+def print_status(cfg: DictConfig) -> None:
+    st = reproduce.status(table_cells(cfg, restrict=False), cfg.records, **settings(cfg))
+    for r in st["rows"]:
+        if r["done"]:
+            print(f"done  table {cfg.table} {r['cell']:<28} {r['wall_s'] / 60:6.1f} min  {r['machine']}")
+        else:
+            est = f"~{r['estimate_s'] / 60:.0f} min" if r["estimate_s"] else "no estimate yet"
+            print(f"left  table {cfg.table} {r['cell']:<28} {est}")
+    left = f"{st['estimate_s_left'] / 3600:.1f} h" if st["estimate_s_left"] is not None else "unknown"
+    print(f"{st['done']} done ({st['wall_s_done'] / 3600:.1f} h of wall time), {st['left']} left (estimate {left} "
+          f"of cell wall time; {int(cfg.workers)} run at once)")
+
+
+def run(cfg: DictConfig) -> None:
+    work = Path(cfg.work)
+    demos_root = Path(cfg.demos_root) if cfg.demos_root else work / "demos"
+    todo = [c for c in table_cells(cfg) if reproduce.read_record(cfg.records, c, **settings(cfg)) is None]
+    if todo:
+        from lavaman_rl.data.collect import collect_oracle_demos
+
+        need = max(c.first_episode + c.n_demos for c in todo)
+        for task in reproduce.target(cfg.table).train_tasks:
+            collect_oracle_demos(task, "train", need, demos_root / task, mode=cfg.mode)
+    kwargs = dict(records=str(cfg.records), work=str(work), demos_root=str(demos_root), **settings(cfg),
+                  n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test), mode=cfg.mode, threads=int(cfg.threads))
+
+    def landed(i: int, rec: dict) -> None:
+        c = todo[i]
+        avg = sum(t["score"] for t in rec["test"].values()) / len(rec["test"])
+        print(f"table {cfg.table} {c.name}: test average {avg / 100:.2f} (checkpoint {rec['checkpoint']})", flush=True)
+        aggregate(cfg)
+
+    run_tasks(reproduce.run_cell_with, [(c, kwargs) for c in todo], Executor(workers=max(int(cfg.workers), 1)),
+              desc=f"table {cfg.table} cells", on_result=landed)
+
+
+@hydra.main(version_base=None, config_path="config", config_name="reproduce")
+def main(cfg: DictConfig) -> None:
+    if cfg.action not in ("run", "status", "aggregate"):
+        raise ValueError(f"action: expected run, status or aggregate, got {cfg.action!r}")
+    reproduce.target(cfg.table)
+    if cfg.action == "run":
+        run(cfg)
+    if cfg.action == "status":
+        print_status(cfg)
+        return
+    res = aggregate(cfg)
+    print(reproduce.markdown(res))
+    print(json.dumps(res["status"]))
+
+
+if __name__ == "__main__":
+    main()
