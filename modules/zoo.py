@@ -31,3 +31,16 @@ def shipped_dir(name: str) -> Path:
 
 def is_shipped_name(x) -> bool:
     return isinstance(x, str) and x in SHIPPED
+
+
+def check_backbone_source(spec, what: str = "backbone") -> None:
+    """A backbone a recipe was given: the name of shipped weights or a ``save_lavaman`` directory
+    (config.json + model.safetensors). Raises ``FileNotFoundError`` naming ``spec`` otherwise, so a
+    recipe can check every backbone before it trains any."""
+    if is_shipped_name(spec):
+        shipped_dir(spec)
+        return
+    d = Path(str(spec))
+    if not (d / "config.json").is_file() or not (d / "model.safetensors").is_file():
+        raise FileNotFoundError(f"{what} {str(spec)!r}: expected the name of shipped weights {sorted(SHIPPED)} or a "
+                                f"directory written by save_lavaman (config.json + model.safetensors)")

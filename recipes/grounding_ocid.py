@@ -1,7 +1,8 @@
 """Referring-expression grounding recipe (paper Table 3(a), OCID-Ref protocol).
 
     python recipes/grounding_ocid.py                                   # simulated scenes, scratch tiny
-    python recipes/grounding_ocid.py backbones.lavaman=runs/pretrain_goal_image/model
+    python recipes/grounding_ocid.py +backbones.shipped=tiny-tabletop          # shipped weights by name
+    python recipes/grounding_ocid.py +backbones.lavaman=runs/pretrain_goal_image/model
     python recipes/grounding_ocid.py data.root=/data/ocid-ref backbones.lavaman=CKPT  # real OCID-Ref
 
 Writes ``results.json`` ({method: {Minimum, Medium, Maximum, Total: {acc, n}}}), ``results.md`` (the
@@ -23,19 +24,23 @@ from lavaman_rl.atomic import save_figure
 from lavaman_rl.data.grounding import OCIDRefDataset, generate_synthetic
 from lavaman_rl.evaluate.grounding import evaluate_grounding, grounding_table
 from lavaman_rl.modules import load_lavaman, make_lavaman
+from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.train.grounding import GroundingConfig, train_grounding
 from lavaman_rl.train.configs import register_configs
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 
+def check_backbone(method: str, spec: str) -> None:
+    """``scratch:<preset>``, the name of shipped weights or a ``save_lavaman`` directory."""
+    if not spec.startswith("scratch:"):
+        check_backbone_source(spec, f"backbones.{method}")
+
+
 def backbone(spec: str, cfg: DictConfig):
     if spec.startswith("scratch:"):
         torch.manual_seed(cfg.train.seed)
         return make_lavaman(spec.split(":", 1)[1], text_encoder=cfg.text_encoder, image_size=tuple(cfg.image_size))
-    if not Path(spec, "config.json").is_file():
-        raise FileNotFoundError(f"backbone {spec!r}: expected a directory written by save_lavaman (config.json + "
-                                f"model.safetensors) or 'scratch:<preset>'")
     return load_lavaman(spec)
 
 
@@ -69,6 +74,8 @@ def plot_predictions(dataset, preds: torch.Tensor, png: Path, n: int = 8) -> Non
 @hydra.main(config_path="config", config_name="grounding_ocid", version_base=None)
 def main(cfg: DictConfig) -> dict:
     torch.set_num_threads(cfg.threads)
+    for method, spec in cfg.backbones.items():  # every backbone checked before any is trained
+        check_backbone(method, str(spec))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     root = cfg.data.root

@@ -23,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import lift_study
 from lavaman_rl.studies.replicates import read_record, run_replicate
@@ -80,6 +81,9 @@ def print_status(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> None:
     records, work = Path(cfg.records), Path(cfg.work)
     demos_root = Path(cfg.demos_root) if cfg.demos_root else work / "demos"
+    for name, init in cfg.backbones.items():  # every backbone checked before any cell trains
+        if init is not None:
+            check_backbone_source(init, f"backbones.{name}")
     todo = [c for c in study_cells(cfg) if read_record(records, c, **settings(cfg)) is None]
     if todo:
         from lavaman_rl.data.collect import collect_oracle_demos

@@ -20,6 +20,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import lift_study, reproduce
@@ -72,6 +73,9 @@ def print_status(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> None:
     work = Path(cfg.work)
     demos_root = Path(cfg.demos_root) if cfg.demos_root else work / "demos"
+    for name, init in cfg.backbones.items():  # every backbone checked before any cell trains
+        if init is not None:
+            check_backbone_source(init, f"backbones.{name}")
     todo = [c for c in table_cells(cfg) if reproduce.read_record(cfg.records, c, **settings(cfg)) is None]
     if todo:
         from lavaman_rl.data.collect import collect_oracle_demos

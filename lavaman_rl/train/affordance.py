@@ -43,7 +43,7 @@ from lavaman_rl.data.demos import DemoStore, episode_instructions
 from lavaman_rl.images import resize_uint8
 from lavaman_rl.modules.heads.affordance_policy import pose_labels
 from lavaman_rl.modules import load_lavaman, make_lavaman
-from lavaman_rl.modules.zoo import SHIPPED, is_shipped_name
+from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.modules.heads.affordance import (
     PLACE_HEADS,
     LavaManAffordance,
@@ -202,9 +202,7 @@ def build_model(
     The backbone sees the observation resized to the size it was built for when the 320×160 map is an
     integer multiple of it, else the full map (``native_cell_size``)."""
     if init:
-        if not is_shipped_name(init) and not (Path(init) / "config.json").is_file():
-            raise FileNotFoundError(f"init={init!r}: expected a pretraining checkpoint directory with config.json "
-                                    f"or a shipped model name {sorted(SHIPPED)}")
+        check_backbone_source(init, "init")
         backbone = load_lavaman(init)
     else:
         backbone = make_lavaman(preset, text_encoder=text_encoder, image_size=tuple(image_size), **(model_overrides or {}))

@@ -16,7 +16,7 @@ data:
   eval_split: val
   generate: {train_scenes: 120, eval_scenes: 45, per_scene: 3, workers: 2, object_split: train}
 
-backbones:                   # method name -> checkpoint directory (save_lavaman) or "scratch:<preset>"
+backbones:                   # method name -> shipped weights name (tiny-tabletop), save_lavaman directory or "scratch:<preset>"
   scratch: "scratch:tiny"
 image_size: [224, 224]       # used by scratch backbones; checkpoints keep their own size
 text_encoder: minilm
