@@ -32,10 +32,12 @@ on CPU, the same scene without shadows (``benchmarks/kitchen_render_speed.py``).
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import importlib
 import os
 import sys
+import weakref
 from dataclasses import dataclass
 
 
@@ -127,9 +129,22 @@ def image_key(view: str, views: tuple[str, ...]) -> tuple[str, str]:
     return keys.OBS_IMAGE if view == views[0] else ("observation", f"image_{view}")
 
 
+_LIVE_RENDERERS: "weakref.WeakSet" = weakref.WeakSet()
+
+
+def _close_live_renderers() -> None:
+    """Close every renderer still open while the GL bindings are alive: left to the garbage collector
+    at interpreter exit, MuJoCo's EGL context frees itself after its module globals are gone (or
+    after ``mujoco.egl``'s own exit hook terminated the display) and prints a traceback per renderer."""
+    for r in list(_LIVE_RENDERERS):
+        r.close()
+    _LIVE_RENDERERS.clear()
+
+
 def make_renderer(model, size: int, fast: bool = True):
     """A ``mujoco.Renderer`` of ``size × size``; ``fast`` turns off shadows, reflections and
-    offscreen multisampling (must run before the model's first render context is made)."""
+    offscreen multisampling (must run before the model's first render context is made). Closed at
+    interpreter exit if still open."""
     import mujoco
 
     if fast:
@@ -139,6 +154,10 @@ def make_renderer(model, size: int, fast: bool = True):
     if fast:
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+    if not _LIVE_RENDERERS:  # registered after the GL backend's own exit hooks, so it runs before them
+        atexit.unregister(_close_live_renderers)
+        atexit.register(_close_live_renderers)
+    _LIVE_RENDERERS.add(renderer)
     return renderer
 
 

@@ -209,3 +209,18 @@ def test_recipe_end_to_end(tmp_path):
     subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
     res = json.loads((out / "results.json").read_text())
     assert len(res["runs"]) == 2 and (out / "success.png").is_file() and (out / "rollouts.rrd").is_file()
+
+
+def test_an_open_renderer_at_interpreter_exit_closes_without_a_traceback():
+    """A script that exits with kitchen envs still open (two renderers, one closed already) prints no
+    'Exception ignored' traceback from MuJoCo's EGL teardown."""
+    code = ("from lavaman_rl.envs.kitchen import KitchenEnv\n"
+            "a = KitchenEnv('open_microwave'); a.reset()\n"
+            "b = KitchenEnv('open_door', views=('left_cap', 'right_cap')); b.reset(); b.close()\n"
+            "c = KitchenEnv('slide_door'); c.reset()\n"
+            "print('rendered', a.render_view('left_cap').shape)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "rendered" in res.stdout
+    assert "Traceback" not in res.stderr and "Exception ignored" not in res.stderr, res.stderr[-2000:]
