@@ -15,8 +15,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["BOUNDS", "PIXEL_SIZE", "HEIGHT_PX", "WIDTH_PX", "IMAGE_SHAPE", "pixels_to_xyz", "xy_to_pixels",
-           "pix_to_xyz", "xyz_to_pix"]
+__all__ = ["BOUNDS", "PIXEL_SIZE", "HEIGHT_PX", "WIDTH_PX", "IMAGE_SHAPE", "SUCCESS_THRESHOLD", "pixels_to_xyz",
+           "xy_to_pixels", "pix_to_xyz", "xyz_to_pix"]
+
+SUCCESS_THRESHOLD = 0.99  # a tabletop episode succeeds when its total reward (CLIPort's partial credit) exceeds this
 
 BOUNDS = np.array([[0.25, 0.75], [-0.5, 0.5], [0.0, 0.28]])
 PIXEL_SIZE = 0.003125

@@ -13,6 +13,7 @@ from .lavaman import (
     load_lavaman,
     make_config,
     make_lavaman,
+    random_like,
     save_lavaman,
 )
 from .masking import GoalMasker, hidden_count, sample_mask
@@ -31,7 +32,7 @@ __all__ = [
     "Block", "BiFusionBlock", "CLIPTextEncoder", "DecoderBlock", "Fusion", "GoalDecoder", "GoalImageHead",
     "GoalMasker", "LavaMan", "LavaManConfig", "MiniLMTextEncoder", "PRESETS", "PatchEmbed", "SiameseViT",
     "TextEncoder", "TextEncoderNotFoundError", "ViTEncoder", "build_lavaman", "denormalize", "encoder_fusion",
-    "hidden_count", "load_config", "load_lavaman", "make_config", "make_lavaman",
+    "hidden_count", "load_config", "load_lavaman", "make_config", "make_lavaman", "random_like",
     "CHANGE_THRESHOLD", "changed_patches", "make_text_encoder", "normalize", "patchify", "sample_mask", "save_lavaman", "sincos_pos_embed", "unpatchify",
     "BiAttentionBlock", "BiAttentionFusion", "ReferenceReport", "StartStreamBlock", "StartStreamDecoder",
     "load_reference_checkpoint", "reference_manifest",

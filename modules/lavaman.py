@@ -188,6 +188,15 @@ def build_lavaman(config: LavaManConfig, text: TextEncoder) -> LavaMan:
     return LavaMan(config, text, masker, encoder, fusion, decoder, head)
 
 
+def random_like(model: LavaMan, seed: int) -> LavaMan:
+    """The same architecture as ``model``, randomly initialised from ``seed`` (shares its frozen text
+    encoder), in eval mode: the random-backbone baseline of the frozen-feature recipes."""
+    import copy
+
+    torch.manual_seed(seed)
+    return build_lavaman(copy.deepcopy(model.config), model.text).eval()
+
+
 def _build_fusion(config: LavaManConfig) -> Fusion | BiAttentionFusion:
     depth = config.fusion_depth if config.fusion else 0
     if config.fusion_block == "biattn":

@@ -26,7 +26,6 @@ column per backbone and the task's success plot.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import re
@@ -46,7 +45,7 @@ from lavaman_rl.evaluate.kitchen import (
     TABLE_COLUMNS, KitchenEvaluator, backbone_lift, kitchen_table, plot_success, summarise_runs,
 )
 from lavaman_rl.evaluate.tables import write_json
-from lavaman_rl.modules import build_lavaman, load_lavaman
+from lavaman_rl.modules import load_lavaman, random_like
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
 from lavaman_rl.train.bc import train_bc
 from lavaman_rl.train.configs import register_configs
@@ -91,12 +90,6 @@ def get_backbone(cfg: DictConfig, store, out: Path):
         write_pairs(store, cfg, out / "pairs")
         pretrain(OmegaConf.to_object(p), out / "pairs", out / "pretrain")
     return load_lavaman(model_dir), f"LaVA-Man {p.preset} (kitchen pretraining, {p.steps} steps)"
-
-
-def random_like(model, seed: int = 12345):
-    """The same architecture, randomly initialised (shares the frozen text encoder)."""
-    torch.manual_seed(seed)
-    return build_lavaman(copy.deepcopy(model.config), model.text).eval()
 
 
 def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, trial, runs_dir: Path):
@@ -153,7 +146,7 @@ def main(cfg: DictConfig) -> None:
     if "pretrained" in cfg.methods:
         backbones[name] = model.eval()
     if cfg.random_baseline and "random" in cfg.methods:
-        backbones["random init"] = random_like(model)
+        backbones["random init"] = random_like(model, 12345)
     t_backbone = time.time() - t0 - t_demos
     runs_dir = out / "runs"
     runs_dir.mkdir(exist_ok=True)

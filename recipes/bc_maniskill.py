@@ -41,7 +41,6 @@ per task with a column per backbone.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import re
@@ -62,7 +61,7 @@ from lavaman_rl.envs.maniskill import TASKS, ManiSkillEnv
 from lavaman_rl.evaluate.kitchen import log_rollout
 from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summarise_tasks
 from lavaman_rl.evaluate.tables import format_score, write_json, write_results
-from lavaman_rl.modules import build_lavaman, load_lavaman
+from lavaman_rl.modules import load_lavaman, random_like
 from lavaman_rl.modules.heads.mlp_policy import ActionCodec, make_mlp_policy, with_action_codec
 from lavaman_rl.train.bc import train_bc
 from lavaman_rl.transforms import LavaManTransform
@@ -128,10 +127,6 @@ def task_demos(root: Path, n: int, image_size) -> list[tuple[TensorDict, dict]]:
 
 
 # -- 2. backbones and features ----------------------------------------------------------------------
-def random_like(model, seed: int):
-    """The same architecture, randomly initialised (shares the frozen text encoder)."""
-    torch.manual_seed(seed)
-    return build_lavaman(copy.deepcopy(model.config), model.text).eval()
 
 
 def backbone_size(cfg: DictConfig, model):

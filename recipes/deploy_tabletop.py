@@ -30,10 +30,10 @@ from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.data.seeds import split_seeds
 from lavaman_rl.deploy import DeployPipeline, load_policy
 from lavaman_rl.deploy.episode import run_sim_episode, summarise_episodes
+from lavaman_rl.evaluate.tabletop import MAX_UNBUILDABLE
 from lavaman_rl.deploy.sim import WORKSPACE_POSE, sim_cameras
 from lavaman_rl.envs.tabletop import OraclePolicy, SceneBuildError, TabletopEnv
 
-MAX_UNBUILDABLE = 20  # seeds beyond 2 n tried before giving up
 
 
 def plot_maps(path: Path, plan, color_ref: np.ndarray, height_ref: np.ndarray, title: str) -> None:

@@ -4,7 +4,6 @@ import math
 
 import pytest
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDict
 
 from lavaman_rl import keys
@@ -136,7 +135,7 @@ def test_stride_settings_are_checked(tmp_path):
     del old["map_stride"]  # a checkpoint written before the option reads as full resolution
     assert AffordanceHeadConfig.from_dict(old).map_stride == 1
     # a model built at one stride cannot be trained under a config naming another
-    from lavaman_rl.train.affordance import AffordanceDemos, finetune  # noqa: F401
+    from lavaman_rl.train.affordance import finetune
 
     model = build_model(None, "tiny", image_size=(160, 80), channels=(16, 16, 8, 8), map_stride=1)
     with pytest.raises(ValueError, match="map_stride=2"):

@@ -24,11 +24,12 @@ from __future__ import annotations
 
 from typing import Iterable
 
+from lavaman_rl.workspace import SUCCESS_THRESHOLD  # re-exported: the demo collectors read it here
+
 __all__ = ["SUCCESS_THRESHOLD", "FIRST_SEED", "SEED_RANGES", "EVALUATION_PURPOSES", "first_seed", "split_seed_range",
            "split_seeds",
            "purpose_of", "check_seeds", "seed_spans"]
 
-SUCCESS_THRESHOLD = 0.99
 FIRST_SEED = {"train": 0, "val": 1, "test": 10001}
 
 SEED_RANGES: dict[str, range] = {

@@ -29,11 +29,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lavaman_rl.workspace import SUCCESS_THRESHOLD
+
 from ..camera import BOUNDS
 from ..colors import colors_for
 from ..world import World, quat_yaw
 
-SUCCESS_THRESHOLD = 0.99
 COMPLETE_TOLERANCE = 0.01  # a goal completes within this much weighted credit of its weight (CLIPort)
 ZONE_TOP = 0.3  # m: zone points above this height do not count (CLIPort's zone bounds)
 
