@@ -7,6 +7,11 @@ used, the peak measured in the same run (2048² matmuls). ``ref`` also runs in f
 cache cleared every step (the reference's work per step) so the levers are measured side by side.
 
     python benchmarks/pretrain_throughput.py [--presets tiny,b16,ref] [--steps 3] [--out results.json]
+    python benchmarks/pretrain_throughput.py --presets tiny --size 160,80 --batch 32 --threads 1 \
+        --overrides '{"goal_residual": true, "changed_weight": 20.0}'     # the shipped tiny-tabletop run
+
+``--dtypes auto`` (the default) runs bf16 autocast only where the CPU has native bf16 (AMX or
+AVX512-BF16; elsewhere it is emulated, an order of magnitude slower, and its peak is not measured).
 
 The reference implementation was measured on these 2-core machines at 1.1–1.5 samples/s
 (fp32, same shapes); ratios below are against 1.3 samples/s, and against our own fp32 uncached run.
@@ -22,6 +27,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.core.precision import cpu_has_bf16
 from lavaman_rl.modules import make_lavaman
 from lavaman_rl.data.pairs import make_batch
 from lavaman_rl.train.pretrain import param_groups
@@ -49,9 +55,10 @@ def _inputs(batch: int, size: tuple[int, int], gen: torch.Generator):
     return start, goal, texts
 
 
-def bench(preset: str, amp: bool, cache_text: bool, steps: int, batch: int, size, mask: float) -> dict:
+def bench(preset: str, amp: bool, cache_text: bool, steps: int, batch: int, size, mask: float,
+          overrides: dict | None = None) -> dict:
     torch.manual_seed(0)
-    model = make_lavaman(preset, image_size=size, mask_ratio=mask)
+    model = make_lavaman(preset, image_size=size, mask_ratio=mask, **(overrides or {}))
     model.train()
     opt = torch.optim.AdamW(param_groups(model, 0.05), lr=1e-4, betas=(0.9, 0.95))
     gen = torch.Generator().manual_seed(0)
@@ -91,28 +98,33 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--size", default="224,224")
     ap.add_argument("--mask", type=float, default=0.95)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
+    ap.add_argument("--dtypes", default="auto", help="auto (bf16 only with native bf16) | fp32 | bf16 | fp32,bf16")
+    ap.add_argument("--overrides", default="{}", help="LavaManConfig fields as JSON, e.g. the shipped run's")
     ap.add_argument("--out", default=None, help="write the rows as JSON here")
     a = ap.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
     size = tuple(int(s) for s in a.size.split(","))
-    peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
-    print(f"matmul peak 2048² ({torch.get_num_threads()} threads): fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
-          f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s")
+    overrides = json.loads(a.overrides)
+    dtypes = (["bf16", "fp32"] if cpu_has_bf16() else ["fp32"]) if a.dtypes == "auto" else a.dtypes.split(",")
+    peaks = {d: matmul_peak(torch.float32 if d == "fp32" else torch.bfloat16) for d in dtypes}
+    print(f"matmul peak 2048² ({torch.get_num_threads()} threads): "
+          + ", ".join(f"{d} {v / 1e9:.0f} GFLOP/s" for d, v in peaks.items())
+          + ("" if "bf16" in peaks else " (no native bf16 on this CPU: bf16 not run)"))
     runs = []
     for preset in a.presets.split(","):
-        variants = [(True, True), (False, True)]
-        if preset == "ref":
+        variants = [(d == "bf16", True) for d in dtypes]
+        if preset == "ref" and "fp32" in dtypes:
             variants.append((False, False))  # the reference's work: fp32, text tower every step
         for amp, cache in variants:
-            r = bench(preset, amp, cache, a.steps, a.batch, size, a.mask)
+            r = bench(preset, amp, cache, a.steps, a.batch, size, a.mask, overrides)
             r["mfu"] = r["gflop_per_step"] * 1e9 / r["step_s"] / peaks[r["dtype"]]
             runs.append(r)
             print(f"{preset:5s} {r['dtype']} text_cache={cache!s:5s}: {r['samples_per_s']:.2f} samples/s, "
                   f"{r['step_s']:.2f} s/step, {r['gflop_per_step']:.0f} GFLOP/step, MFU {100 * r['mfu']:.0f}%", flush=True)
     ref = [r for r in runs if r["preset"] == "ref"]
-    if ref:
-        base = [r for r in ref if r["dtype"] == "fp32" and not r["text_cache"]][0]
+    base = next((r for r in ref if r["dtype"] == "fp32" and not r["text_cache"]), None)
+    if base is not None:
         best = max(ref, key=lambda r: r["samples_per_s"])
         mid = sum(REFERENCE_SAMPLES_PER_S) / 2
         print(f"ref best ({best['dtype']}, cache={best['text_cache']}): {best['samples_per_s'] / base['samples_per_s']:.2f}x "
@@ -120,8 +132,8 @@ def main(argv=None) -> list[dict]:
               f"({best['samples_per_s'] / REFERENCE_SAMPLES_PER_S[1]:.2f}x–{best['samples_per_s'] / REFERENCE_SAMPLES_PER_S[0]:.2f}x "
               f"its 1.1–1.5 range); work {best['gflop_per_step']:.0f} vs the reference's ~806 GFLOP/step")
     if a.out:
-        atomic_write_text(a.out, json.dumps({"peaks_flops": peaks, "threads": torch.get_num_threads(), "runs": runs},
-                                            indent=1))
+        atomic_write_text(a.out, json.dumps({"peaks_flops": peaks, "threads": torch.get_num_threads(),
+                                             "overrides": overrides, "runs": runs}, indent=1))
     return runs
 
 
