@@ -9,8 +9,9 @@ decoder at the backbone's size), head forward split into the pick branch and the
 36-rotation expanded map, or CLIPort's transport), the loss, backward and the optimiser step. Forward
 stages are timed with module hooks; the variants are: bf16 autocast and fp32 with the backbone trained,
 and, in the precision the default ``amp=auto`` picks on this CPU: the full-resolution head (map stride 1,
-the baseline), the half-resolution head (``map_stride=2``), the other precision, a frozen backbone (no
-backbone backward) and the transport place head. The variants step in turn (one step of each, then the
+the baseline), the half-resolution head (``map_stride=2``), a frozen backbone (no backbone backward),
+the transport place head and, on a CPU with native bf16, fp32 (``--emulated-bf16`` adds bf16 where it
+is emulated). The variants step in turn (one step of each, then the
 next), so a change of machine load reaches all of them alike. Prints a markdown table of median
 milliseconds per stage, the share of the step, samples/s and the speed-up over the baseline; ``--json``
 writes the same numbers.
@@ -124,6 +125,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--json", default=None, help="write the per-variant medians and ratios to this JSON file")
+    ap.add_argument("--emulated-bf16", action="store_true",
+                    help="also time bf16 on a CPU without native bf16 (emulated; skipped by default)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     auto = "fp32" if autocast_dtype("auto", torch.device("cpu")) is None else "bf16"  # what amp=auto runs here
@@ -133,10 +136,11 @@ def main() -> None:
     settings = {
         baseline: FinetuneConfig(batch_size=bs),
         f"{auto} (default), map stride 2": FinetuneConfig(batch_size=bs, map_stride=2),
-        f"{other}, map stride 1": FinetuneConfig(batch_size=bs, amp=other),
         f"{auto} (default), backbone frozen": FinetuneConfig(batch_size=bs, freeze_backbone=True),
         f"{auto} (default), transport place head": FinetuneConfig(batch_size=bs, place_head="transport"),
     }
+    if cpu_has_bf16() or args.emulated_bf16:  # bf16 without native support is emulated: ~11x slower, minutes a step
+        settings[f"{other}, map stride 1"] = FinetuneConfig(batch_size=bs, amp=other)
     variants = {name: _Variant(args.init, args.demos, cfg) for name, cfg in settings.items()}
     t0 = time.time()
     for i in range(args.warmup + args.steps):  # interleaved: every variant sees the same machine load

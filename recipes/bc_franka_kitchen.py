@@ -46,6 +46,7 @@ from lavaman_rl.evaluate.kitchen import (
 )
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.modules import load_lavaman, random_like
+from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
 from lavaman_rl.train.bc import train_bc
 from lavaman_rl.train.configs import register_configs
@@ -137,6 +138,8 @@ register_configs()  # pretrain/base, bc/base: the schemas of the `pretrain` and 
 def main(cfg: DictConfig) -> None:
     t0 = time.time()
     torch.set_num_threads(int(cfg.threads))
+    if cfg.backbone_ckpt:  # checked before any demo is generated or policy trained
+        check_backbone_source(cfg.backbone_ckpt, "backbone_ckpt")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     store = get_demos(cfg, out)

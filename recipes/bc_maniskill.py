@@ -2,7 +2,7 @@
 motion-planned demonstrations.
 
     python recipes/bc_maniskill.py                                    # 10 demos per task, 1 BC seed, 20 rollouts
-    python recipes/bc_maniskill.py backbone=runs/pretrain/model       # another backbone (save_lavaman directory)
+    python recipes/bc_maniskill.py backbone_ckpt=runs/pretrain/model  # another backbone (save_lavaman directory)
 
 Steps (each reused when ``out`` already holds it):
 
@@ -10,7 +10,7 @@ Steps (each reused when ``out`` already holds it):
    ``pd_joint_pos``) on scenes ``demos.seed0, demos.seed0 + 1, ...`` until ``demos.per_task`` succeed, in a
    ``DemoStore`` per task (``<root>/<task>/episodes``, the layout of ``recipes/generate_maniskill_demos.py``;
    ``<root>/<task>/attempts.jsonl`` lists the scenes tried, so a rerun plans no scene twice);
-2. backbones: ``backbone`` (shipped weights by name, default ``tiny-tabletop``, or a ``save_lavaman``
+2. backbones: ``backbone_ckpt`` (shipped weights by name, default ``tiny-tabletop``, or a ``save_lavaman``
    directory) and the same architecture randomly initialised;
 3. per backbone × task × BC seed: frozen features of every demo frame (``LavaManTransform``, frames
    resized to ``backbone_image_size``), the BatchNorm → 256 → 256 → 8 MLP on embedding ⊕ state without
@@ -62,6 +62,7 @@ from lavaman_rl.evaluate.kitchen import log_rollout
 from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summarise_tasks
 from lavaman_rl.evaluate.tables import format_score, write_json, write_results
 from lavaman_rl.modules import load_lavaman, random_like
+from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.modules.heads.mlp_policy import ActionCodec, make_mlp_policy, with_action_codec
 from lavaman_rl.train.bc import train_bc
 from lavaman_rl.transforms import LavaManTransform
@@ -329,6 +330,7 @@ def main(cfg: DictConfig) -> dict:
     unknown = [t for t in cfg.tasks if t not in TASKS]
     if unknown:
         raise ValueError(f"tasks: unknown ManiSkill tasks {unknown}; known: {sorted(TASKS)}")
+    check_backbone_source(cfg.backbone_ckpt, "backbone_ckpt")  # before any demo is planned or policy trained
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     demo_root = Path(cfg.demos.root) if cfg.demos.root else out / "demos"
@@ -341,8 +343,8 @@ def main(cfg: DictConfig) -> dict:
                                f"(raise demos.max_tries)")
     t_demos = time.time() - t0
 
-    model = load_lavaman(cfg.backbone).eval()
-    label = f"LaVA-Man {Path(str(cfg.backbone)).name}"
+    model = load_lavaman(cfg.backbone_ckpt).eval()
+    label = f"LaVA-Man {Path(str(cfg.backbone_ckpt)).name}"
     backbones = {}
     if "pretrained" in cfg.methods:
         backbones[label] = model

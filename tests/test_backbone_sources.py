@@ -24,18 +24,18 @@ def test_shipped_names_and_save_lavaman_directories_are_backbones(tmp_path):
         check_backbone_source("tiny-tabletp")
 
 
-@pytest.mark.parametrize("recipe,args", [
-    ("grounding_ocid.py", ["+backbones.shipped=tiny-tabletop", "+backbones.bad=/no/such/dir"]),
-    ("lift_study.py", ["+backbones.bad=/no/such/dir"]),
-    ("reproduce.py", ["+backbones.bad=/no/such/dir"]),
+@pytest.mark.parametrize("recipe,args,name", [
+    ("grounding_ocid.py", ["+backbones.shipped=tiny-tabletop", "+backbones.bad=/no/such/dir"], "backbones.bad"),
+    ("lift_study.py", ["+backbones.bad=/no/such/dir"], "backbones.bad"),
+    ("reproduce.py", ["+backbones.bad=/no/such/dir"], "backbones.bad"),
+    ("bc_franka_kitchen.py", ["backbone_ckpt=/no/such/dir"], "backbone_ckpt"),
+    ("bc_maniskill.py", ["backbone_ckpt=/no/such/dir"], "backbone_ckpt"),
 ])
-def test_a_bad_backbone_fails_before_anything_is_trained(tmp_path, recipe, args):
+def test_a_bad_backbone_fails_before_anything_is_trained(tmp_path, recipe, args, name):
     out = tmp_path / "out"
-    cmd = [sys.executable, str(ROOT / "recipes" / recipe), *args, f"out={out}", f"work={out}", f"records={out}/records"]
-    cmd = [a for a in cmd if recipe == "grounding_ocid.py" or not a.startswith("out=")]
-    if recipe == "grounding_ocid.py":
-        cmd = [a for a in cmd if not a.startswith(("work=", "records="))]
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    where = [f"work={out}", f"records={out}/records"] if recipe in ("lift_study.py", "reproduce.py") else [f"out={out}"]
+    res = subprocess.run([sys.executable, str(ROOT / "recipes" / recipe), *args, *where], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
     assert res.returncode != 0
-    assert "backbones.bad '/no/such/dir': expected the name of shipped weights" in res.stderr
+    assert f"{name} '/no/such/dir': expected the name of shipped weights" in res.stderr
     assert not (out / "data").exists() and not (out / "demos").exists()  # nothing generated, nothing trained

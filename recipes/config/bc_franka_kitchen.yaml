@@ -12,7 +12,7 @@ out: runs/bc_franka_kitchen
 tasks: [turn_knob, open_door, flip_switch, open_microwave, slide_door]
 views: [left_cap]            # full protocol: [left_cap, right_cap]
 seeds: [0]                   # full protocol: [0, 1, 2]
-backbone_ckpt: null          # save_lavaman directory (config.json + model.safetensors); null: quick kitchen pretraining
+backbone_ckpt: null          # shipped weights name (tiny-tabletop) or save_lavaman directory; null: quick kitchen pretraining
 random_baseline: true        # the same policy on a randomly initialised backbone
 methods: [pretrained, random]  # which backbones this invocation trains (finished runs in ${out}/runs are reused)
 rrd: rollouts.rrd            # Rerun file (under out) of the evaluation rollouts

@@ -1,6 +1,6 @@
 # ManiSkill3 behaviour cloning on frozen LaVA-Man features (recipes/bc_maniskill.py).
 #   python recipes/bc_maniskill.py                                         # 10 planner demos per task, 1 BC seed, 20 rollouts
-#   python recipes/bc_maniskill.py backbone=DIR                            # a save_lavaman directory instead of the shipped weights
+#   python recipes/bc_maniskill.py backbone_ckpt=DIR                       # a save_lavaman directory instead of the shipped weights
 #   python recipes/bc_maniskill.py demos.per_task=100 seeds='[0,1,2]' eval.episodes=100 bc.steps=20000
 # Re-running with the same `out` reuses the demos (and the seeds already tried) and every finished BC run.
 defaults:
@@ -9,7 +9,7 @@ defaults:
 out: runs/bc_maniskill
 tasks: [PickCube-v1, StackCube-v1, PushCube-v1]
 seeds: [0]                   # BC seeds (policy init and minibatch order)
-backbone: tiny-tabletop      # shipped weights (lavaman_rl.modules.zoo) or a save_lavaman directory
+backbone_ckpt: tiny-tabletop # shipped weights (lavaman_rl.modules.zoo) or a save_lavaman directory
 methods: [pretrained, random]  # pretrained: the backbone above; random: the same architecture randomly initialised
 random_init_seed: 12345
 image_size: [128, 128]       # ManiSkill base_camera render size (H, W), of the demos and of the evaluation env
