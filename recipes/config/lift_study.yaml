@@ -25,8 +25,7 @@ mode: seen
 backbones:                     # column -> init: a shipped name, a save_lavaman directory, or null (random init)
   shipped: tiny-tabletop
   scratch: null
-  # no_language: tiny-tabletop-no-language   # joins once its weights are re-pretrained on the pretraining seed
-  #                                          # range (docs/model_card_tiny_tabletop_no_language.md)
+  no_language: tiny-tabletop-no-language   # pretrained on the same pairs with empty instructions
 baseline: scratch
 runs: 3                        # run r: demonstrations r*n_demos ... (r+1)*n_demos - 1 of the store, seed train.seed + r
 n_demos: 10
@@ -48,6 +47,7 @@ train:                         # FinetuneConfig (steps / save_every / seed per r
   amp: auto                    # bf16 on AVX512-BF16 / AMX CPUs, else fp32
   keep_last: 0
   seed: 0
+  map_stride: 2                # half-resolution maps, 3x cheaper steps (docs/tabletop_finetune.md, "Half-resolution maps")
 eval:
   n_val: 50                    # val seeds per checkpoint (selection)
   n_test: 50                   # test seeds, read once per cell
