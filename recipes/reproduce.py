@@ -59,15 +59,7 @@ def aggregate(cfg: DictConfig) -> dict:
 
 def print_status(cfg: DictConfig) -> None:
     st = reproduce.status(table_cells(cfg, restrict=False), cfg.records, **settings(cfg))
-    for r in st["rows"]:
-        if r["done"]:
-            print(f"done  table {cfg.table} {r['cell']:<28} {r['wall_s'] / 60:6.1f} min  {r['machine']}")
-        else:
-            est = f"~{r['estimate_s'] / 60:.0f} min" if r["estimate_s"] else "no estimate yet"
-            print(f"left  table {cfg.table} {r['cell']:<28} {est}")
-    left = f"{st['estimate_s_left'] / 3600:.1f} h" if st["estimate_s_left"] is not None else "unknown"
-    print(f"{st['done']} done ({st['wall_s_done'] / 3600:.1f} h of wall time), {st['left']} left (estimate {left} "
-          f"of cell wall time; {int(cfg.workers)} run at once)")
+    print("\n".join(lift_study.status_lines(st, int(cfg.workers), f"table {cfg.table} ")))
 
 
 def run(cfg: DictConfig) -> None:

@@ -24,7 +24,7 @@ from lavaman_rl.evaluate import study_stats
 from lavaman_rl.evaluate.tables import format_score
 from lavaman_rl.studies.replicates import Replicate, paired_runs, read_record, scores
 
-__all__ = ["cells", "records_of", "status", "summarise", "summarise_records", "markdown", "plot", "TARGETS"]
+__all__ = ["cells", "records_of", "status", "status_lines", "summarise", "summarise_records", "markdown", "plot", "TARGETS"]
 
 # issue targets at 10 demonstrations: lift >= 15 points, its interval above +5, P(improvement) >= 0.75, >= 3 runs
 TARGETS = {"min_lift": 15.0, "min_lift_lower": 5.0, "min_p_improvement": 0.75, "min_runs": 3}
@@ -71,6 +71,21 @@ def status(cells_: list[Replicate], records: str | os.PathLike, train: dict | No
             rows.append({"cell": c.name, "done": False, "estimate_s": est})
     return {"done": len(done), "left": len(cells_) - len(done), "wall_s_done": float(sum(cost.values())),
             "estimate_s_left": left_s if overall is not None else None, "rows": rows}
+
+
+def status_lines(st: dict, workers: int, prefix: str = "") -> list[str]:
+    """``status`` (of this study or of ``reproduce``) as printable lines: one per cell, then the totals."""
+    lines = []
+    for r in st["rows"]:
+        if r["done"]:
+            lines.append(f"done  {prefix}{r['cell']:<58} {r['wall_s'] / 60:6.1f} min  {r['machine']}")
+        else:
+            est = f"~{r['estimate_s'] / 60:.0f} min" if r["estimate_s"] else "no estimate yet"
+            lines.append(f"left  {prefix}{r['cell']:<58} {est}")
+    left = f"{st['estimate_s_left'] / 3600:.1f} h" if st["estimate_s_left"] is not None else "unknown"
+    lines.append(f"{st['done']} done ({st['wall_s_done'] / 3600:.1f} h of wall time), {st['left']} left "
+                 f"(estimate {left} of cell wall time; {workers} run at once)")
+    return lines
 
 
 def summarise(cells_: list[Replicate], records: str | os.PathLike, tasks: list[str], baseline: str = "scratch",

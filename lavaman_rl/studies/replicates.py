@@ -33,7 +33,7 @@ from lavaman_rl.core.precision import autocast_dtype, machine_info
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
 
-__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "run_replicate", "scores", "paired_runs"]
+__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "run_replicate", "scores", "paired_runs"]
 
 RECORD_VERSION = 1
 
@@ -106,7 +106,12 @@ def read_record(records: str | os.PathLike, cell: Replicate, train: dict | None 
     """The cell's record, None when it has none; a record of another cell, of other backbone weights
     than ``cell.init`` names now or (when given) of other fine-tuning settings ``train`` or backbone
     settings ``model`` than the study's now is an error."""
-    path = record_path(records, cell)
+    return read_checked_record(record_path(records, cell), cell, train, model)
+
+
+def read_checked_record(path: Path, cell, train: dict | None = None, model: dict | None = None) -> dict | None:
+    """The record at ``path`` of any study's ``cell`` (a dataclass with ``init``, ``run``, ``steps`` and
+    ``save_every``), checked against the cell, its weights and (when given) the settings; None when absent."""
     rec = read_json(path, "cell record", missing=None)
     if rec is None:
         return None
@@ -114,8 +119,9 @@ def read_record(records: str | os.PathLike, cell: Replicate, train: dict | None 
         raise ValueError(f"{path}: recorded for {rec['cell']}, the study now asks for {asdict(cell)}; move the old "
                          f"records away or restore the configuration")
     for name, want in (("train", None if train is None else asdict(cell_config(cell, train))), ("model", model)):
-        if want is not None and rec[name] != json.loads(json.dumps(want)):
-            diff = {k: (rec[name].get(k), v) for k, v in json.loads(json.dumps(want)).items() if rec[name].get(k) != v}
+        want = None if want is None else json.loads(json.dumps(want))
+        if want is not None and rec[name] != want:
+            diff = {k: (rec[name].get(k), v) for k, v in want.items() if rec[name].get(k) != v}
             raise ValueError(f"{path}: recorded with other {name} settings (recorded, now): {diff}; move the old "
                              f"records away or restore the configuration")
     if rec["init_sha256"] != weights_sha256(cell.init):

@@ -23,14 +23,14 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from lavaman_rl.atomic import read_json
 from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.core.precision import autocast_dtype, machine_info
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate import study_stats
 from lavaman_rl.evaluate.tables import OOPP_TASKS, RAVENS_TASKS, write_json
 from lavaman_rl.studies.lift_study import summarise_records
-from lavaman_rl.studies.replicates import best_checkpoint, cell_config, val_scores, weights_sha256
+from lavaman_rl.studies.replicates import (best_checkpoint, cell_config, read_checked_record, val_scores,
+                                           weights_sha256)
 
 __all__ = ["Target", "TARGETS", "TableCell", "target", "cells", "record_path", "read_record", "run_cell", "run_cell_with", "status",
            "summarise", "markdown"]
@@ -127,22 +127,7 @@ def read_record(records: str | os.PathLike, cell: TableCell, train: dict | None 
                 model: dict | None = None) -> dict | None:
     """The cell's record, None when it has none; one of another cell, other backbone weights or (when
     given) other fine-tuning / backbone settings is an error naming the difference."""
-    path = record_path(records, cell)
-    rec = read_json(path, "cell record", missing=None)
-    if rec is None:
-        return None
-    if rec["cell"] != asdict(cell):
-        raise ValueError(f"{path}: recorded for {rec['cell']}, the target now asks for {asdict(cell)}; move the old "
-                         f"records away or restore the configuration")
-    if rec["init_sha256"] != weights_sha256(cell.init):
-        raise ValueError(f"{path}: measured backbone weights with SHA-256 {rec['init_sha256']}, but {cell.init!r} now "
-                         f"holds other weights; that record is superseded (move it away to re-run the cell)")
-    for name, want in (("train", None if train is None else asdict(cell_config(cell, train))), ("model", model)):
-        want = None if want is None else json.loads(json.dumps(want))
-        if want is not None and rec[name] != want:
-            diff = {k: (rec[name].get(k), v) for k, v in want.items() if rec[name].get(k) != v}
-            raise ValueError(f"{path}: recorded with other {name} settings (recorded, now): {diff}")
-    return rec
+    return read_checked_record(record_path(records, cell), cell, train, model)
 
 
 def run_cell(cell: TableCell, records: str | os.PathLike, work: str | os.PathLike, demos_root: str | os.PathLike,
