@@ -4,6 +4,7 @@ import math
 
 import pytest
 import torch
+from scenes import blocks
 from tensordict import TensorDict
 
 from lavaman_rl import keys
@@ -15,24 +16,8 @@ torch.set_num_threads(2)
 H, W = 128, 96  # a small map keeps the tests cheap
 
 
-def _blocks(b: int, seed: int = 0):
-    """A red block (the pick) and a green square (the place) per image; labels at their centres."""
-    g = torch.Generator().manual_seed(seed)
-    img = torch.zeros(b, 3, H, W, dtype=torch.uint8)
-    hgt = torch.zeros(b, 1, H, W)
-    pick = torch.stack([torch.randint(12, H - 12, (b,), generator=g), torch.randint(12, W - 12, (b,), generator=g)], -1)
-    place = torch.stack([torch.randint(12, H - 12, (b,), generator=g), torch.randint(12, W - 12, (b,), generator=g)], -1)
-    for i in range(b):
-        r, c = pick[i].tolist()
-        img[i, 0, r - 5 : r + 6, c - 5 : c + 6] = 255
-        hgt[i, 0, r - 5 : r + 6, c - 5 : c + 6] = 0.04
-        r, c = place[i].tolist()
-        img[i, 1, r - 8 : r + 9, c - 8 : c + 9] = 255
-    return img, hgt, pick, place
-
-
 def _batch(b: int, seed: int = 0, rot: int = 5) -> TensorDict:
-    img, hgt, pick, place = _blocks(b, seed)
+    img, hgt, pick, place = blocks(b, H, W, seed)
     return TensorDict({
         keys.DECODED: torch.zeros(b, (H // 32) * (W // 32), 16),  # an uninformative backbone
         keys.OBS_IMAGE: img, keys.OBS_HEIGHT: hgt, keys.AFFORD_PICK_PIX: pick,

@@ -4,6 +4,7 @@ import math
 
 import pytest
 import torch
+from scenes import blocks
 import torch.nn.functional as F
 from tensordict import TensorDict
 
@@ -78,20 +79,7 @@ def test_transport_finds_the_place_and_the_rotation_on_a_constructed_map(k_true)
 
 
 def _blocks(b: int, seed: int = 0, h: int = H, w: int = W):
-    """``[h, w]`` images with a red square at the pick and a green square at the place (rotation label 0)."""
-    H, W = h, w
-    g = torch.Generator().manual_seed(seed)
-    img = torch.zeros(b, 3, H, W, dtype=torch.uint8)
-    hgt = torch.zeros(b, 1, H, W)
-    pick = torch.stack([torch.randint(20, H - 20, (b,), generator=g), torch.randint(20, W - 20, (b,), generator=g)], -1)
-    place = torch.stack([torch.randint(20, H - 20, (b,), generator=g), torch.randint(20, W - 20, (b,), generator=g)], -1)
-    for i in range(b):
-        r, c = pick[i].tolist()
-        img[i, 0, r - 6 : r + 7, c - 6 : c + 7] = 255
-        hgt[i, 0, r - 6 : r + 7, c - 6 : c + 7] = 0.04
-        r, c = place[i].tolist()
-        img[i, 1, r - 10 : r + 11, c - 10 : c + 11] = 255
-    return img, hgt, pick, place
+    return blocks(b, h, w, seed)
 
 
 def test_transport_head_learns_a_fixed_place_problem():
