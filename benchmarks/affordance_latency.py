@@ -27,6 +27,7 @@ from tensordict import TensorDict
 from lavaman_rl import keys
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.train.affordance import build_model
+from lavaman_rl.threads import set_threads
 
 CONFIGS = {
     "tiny": [("tiny (CPU default: patch 16, 160x80)", (160, 80), {"goal_residual": True}),
@@ -63,7 +64,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--place-head", default="expanded", choices=["expanded", "transport"])
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     rows = []
     for preset in args.presets:
         for name, size, over in CONFIGS[preset]:

@@ -18,12 +18,12 @@ import dataclasses
 import time
 
 import numpy as np
-import torch
 from scipy import ndimage
 
 from lavaman_rl.deploy import fuse_frames, map_agreement
 from lavaman_rl.deploy.sim import WORKSPACE_POSE, render_rgbd, sim_cameras
 from lavaman_rl.envs.tabletop import TabletopEnv
+from lavaman_rl.threads import set_threads
 
 
 def _rotations_transposed(cams):
@@ -51,7 +51,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[10001, 10003, 10005])
     ap.add_argument("--cameras", nargs="+", default=["front", "left", "right"])
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     env = TabletopEnv(args.task, split="test")
     cams = sim_cameras(tuple(args.cameras))
     print(f"{args.task}, cameras {args.cameras} (480x640, 45 deg)")

@@ -33,6 +33,7 @@ from lavaman_rl.core.precision import autocast_dtype, cpu_has_bf16
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, _optimizer, affordance_loss, build_model
 from lavaman_rl.train.augment import augment_batch
+from lavaman_rl.threads import set_threads
 
 
 class _Timer:
@@ -128,7 +129,7 @@ def main() -> None:
     ap.add_argument("--emulated-bf16", action="store_true",
                     help="also time bf16 on a CPU without native bf16 (emulated; skipped by default)")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     auto = "fp32" if autocast_dtype("auto", torch.device("cpu")) is None else "bf16"  # what amp=auto runs here
     other = "bf16" if auto == "fp32" else "fp32"
     bs = args.batch_size

@@ -32,7 +32,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-import torch
+from lavaman_rl.threads import set_threads
 
 DEFAULT = ("tabletop:put-block-in-bowl,tabletop:stack-block-pyramid-seq,oopp:packing-objects-seq,"
            "oopp:packing-objects-group,kitchen:slide_door,maniskill:PickCube-v1")
@@ -108,7 +108,7 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--seeds", type=int, default=3, help="seeds per source")
     ap.add_argument("--json", default=None, help="append the rows to this JSONL file")
     args = ap.parse_args(argv)
-    torch.set_num_threads(1)
+    set_threads(1)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for source in args.sources.split(","):

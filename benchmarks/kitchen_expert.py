@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import argparse
 
-import torch
 
 from lavaman_rl import keys
 from lavaman_rl.data.kitchen_demos import demo_seed
 from lavaman_rl.envs.kitchen import TASKS, KitchenEnv
 from lavaman_rl.envs.kitchen_expert import KitchenExpert
+from lavaman_rl.threads import set_threads
 
 
 def main() -> None:
@@ -41,5 +41,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    torch.set_num_threads(1)
+    set_threads(1)
     main()

@@ -34,6 +34,7 @@ from torchrl.envs import EnvBase
 
 from lavaman_rl import keys
 from lavaman_rl.envs.maniskill import ManiSkillEnv
+from lavaman_rl.threads import set_threads
 
 
 def action_sequence(env: ManiSkillEnv, steps: int) -> np.ndarray:
@@ -155,7 +156,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--modes", default="rgb,state")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     print(f"{args.task}, {args.repeats} alternating blocks of {args.steps} steps; {platform.processor() or platform.machine()}, "
           f"torch threads 1\n")
     print("| observations | clock | raw ManiSkill step (ms) | wrapper step (ms) | wrapper / raw | per-block ratios |")

@@ -26,6 +26,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from lavaman_rl import keys
 from lavaman_rl.modules import PRESETS, make_lavaman, make_text_encoder
+from lavaman_rl.threads import set_threads
 from pretrain_throughput import matmul_peak  # benchmarks/ is on sys.path when run as a script
 
 INSTRUCTIONS = ["put the red block in the green bowl", "pack the yellow toy into the brown box",
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
                     help="torch threads; on a shared, busy machine 1 avoids oversubscription stalls")
     ap.add_argument("--out", default=None, help="append results as JSON lines to this file")
     args = ap.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     texts = {}  # one MiniLM tower per padding mode, shared by the presets
     mm = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
     rows = []

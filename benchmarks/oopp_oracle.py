@@ -12,11 +12,11 @@ import argparse
 import json
 import time
 
-import torch
 
 from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, split_seeds
 from lavaman_rl.envs.tabletop import OraclePolicy, TabletopEnv
 from lavaman_rl.envs.tabletop.tasks.packing_objects import PACKING_TASKS
+from lavaman_rl.threads import set_threads
 
 
 def main() -> None:
@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--tasks", default=",".join(c.name for c in PACKING_TASKS))
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     for task in args.tasks.split(","):
         env = TabletopEnv(task=task, split=args.split)
         t0, ok, fails = time.time(), 0, []

@@ -32,6 +32,7 @@ from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl import keys
 from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss
+from lavaman_rl.threads import set_threads
 
 
 def _bf16(cfg: dict) -> bool:
@@ -100,7 +101,7 @@ def main() -> None:
     ap.add_argument("--latency-scenes", type=int, default=20)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     print("| place head | task | test score (95 % CI) | test success | train-scene score / success | "
           "final loss (last 50 steps) | ms/action | s/training step |")
     print("|---|---|---|---:|---:|---:|---:|---:|")

@@ -31,6 +31,7 @@ from lavaman_rl.core.precision import cpu_has_bf16
 from lavaman_rl.modules import make_lavaman
 from lavaman_rl.data.pairs import make_batch
 from lavaman_rl.train.pretrain import param_groups
+from lavaman_rl.threads import set_threads
 
 REFERENCE_SAMPLES_PER_S = (1.1, 1.5)  # measured fp32 on this machine type (see docs/pretraining.md)
 
@@ -103,7 +104,7 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--out", default=None, help="write the rows as JSON here")
     a = ap.parse_args(argv)
     if a.threads:
-        torch.set_num_threads(a.threads)
+        set_threads(a.threads)
     size = tuple(int(s) for s in a.size.split(","))
     overrides = json.loads(a.overrides)
     dtypes = (["bf16", "fp32"] if cpu_has_bf16() else ["fp32"]) if a.dtypes == "auto" else a.dtypes.split(",")

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
-import torch
 
 from lavaman_rl import keys
 from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, first_seed, split_seeds
 from lavaman_rl.envs.tabletop import TASKS, TabletopEnv
+from lavaman_rl.threads import set_threads
 
 # Recorded earlier with CLIPort's environment + oracle on a machine of this type (480 Hz physics, three
 # 480x640 renders per step): put-block-in-bowl 8-9 s per demo, packing-boxes-pairs 23-25 s,
@@ -195,7 +195,7 @@ def main() -> None:
                     help="a CLIPort checkout (with assets and its Python dependencies): time its env + oracle "
                          "on the same tasks and seeds in this run")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     tasks = args.tasks or sorted(TASKS)
     for t in tasks:
         if t not in TASKS:

@@ -54,6 +54,7 @@ from lavaman_rl.train.pretrain import pretrain
 from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
 from lavaman_rl.viz.rerun_log import RerunLog
+from lavaman_rl.threads import set_threads
 
 
 def get_demos(cfg: DictConfig, out: Path):
@@ -137,7 +138,7 @@ register_configs()  # pretrain/base, bc/base: the schemas of the `pretrain` and 
 @hydra.main(config_path="config", config_name="bc_franka_kitchen", version_base=None)
 def main(cfg: DictConfig) -> None:
     t0 = time.time()
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     if cfg.backbone_ckpt:  # checked before any demo is generated or policy trained
         check_backbone_source(cfg.backbone_ckpt, "backbone_ckpt")
     out = Path(cfg.out)

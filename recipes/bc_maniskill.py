@@ -69,6 +69,7 @@ from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
 from lavaman_rl.viz.rerun_log import RerunLog
 from lavaman_rl.train.configs import register_configs
+from lavaman_rl.threads import set_threads
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
@@ -326,7 +327,7 @@ def plot_success(summary: dict, tasks: list[str], png: Path) -> None:
 @hydra.main(config_path="config", config_name="bc_maniskill", version_base=None)
 def main(cfg: DictConfig) -> dict:
     t0 = time.time()
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     unknown = [t for t in cfg.tasks if t not in TASKS]
     if unknown:
         raise ValueError(f"tasks: unknown ManiSkill tasks {unknown}; known: {sorted(TASKS)}")

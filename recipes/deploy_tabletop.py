@@ -33,6 +33,7 @@ from lavaman_rl.deploy.episode import run_sim_episode, summarise_episodes
 from lavaman_rl.evaluate.tabletop import MAX_UNBUILDABLE
 from lavaman_rl.deploy.sim import WORKSPACE_POSE, sim_cameras
 from lavaman_rl.envs.tabletop import OraclePolicy, SceneBuildError, TabletopEnv
+from lavaman_rl.threads import set_threads
 
 
 
@@ -71,7 +72,7 @@ def plot_maps(path: Path, plan, color_ref: np.ndarray, height_ref: np.ndarray, t
 
 
 def run(cfg: DictConfig) -> dict:
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     env = TabletopEnv(cfg.task, split=cfg.split, mode=cfg.mode)

@@ -12,13 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 
 from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_results
 from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, select_checkpoint
 from lavaman_rl.core.checkpoint import list_checkpoints
+from lavaman_rl.threads import set_threads
 
 
 def resolve(path: str, tasks: list[str], n_val: int, method: str, mode: str) -> Path:
@@ -36,7 +36,7 @@ def resolve(path: str, tasks: list[str], n_val: int, method: str, mode: str) -> 
 
 
 def run(cfg: DictConfig) -> dict:
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     if not cfg.methods:
         raise ValueError("methods: give at least one {name: run_or_checkpoint_dir}")
     out = Path(cfg.out)

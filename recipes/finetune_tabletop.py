@@ -18,7 +18,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig, OmegaConf
 
 
@@ -29,6 +28,7 @@ from lavaman_rl.evaluate.tables import markdown_tables
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.configs import register_configs
+from lavaman_rl.threads import set_threads
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
@@ -39,7 +39,7 @@ def demo_stores(tasks: list[str], root: Path, n: int, mode: str) -> list:
 
 
 def run(cfg: DictConfig) -> dict:
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = list(cfg.tasks)

@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from lavaman_rl.atomic import atomic_write_text
@@ -32,6 +31,7 @@ from lavaman_rl.data.seeds import SUCCESS_THRESHOLD, split_seed_range
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.executors import Executor, Quota, fill_quotas
 from lavaman_rl.data.seeded_demos import tabletop_demo_task
+from lavaman_rl.threads import set_threads
 
 
 def _read_attempts(path: Path) -> dict[int, float]:
@@ -88,7 +88,7 @@ def generate(task: str, split: str, n: int, out: str | os.PathLike, *, mode: str
 
 @hydra.main(version_base=None, config_path="config", config_name="generate_demos")
 def main(cfg: DictConfig) -> None:
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     summary = generate(cfg.task, cfg.split, int(cfg.n), cfg.out, mode=cfg.mode,
                        executor=Executor.from_cfg(cfg), seeds_per_task=int(cfg.seeds_per_task),
                        max_tries=cfg.max_tries)

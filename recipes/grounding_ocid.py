@@ -27,6 +27,7 @@ from lavaman_rl.modules import load_lavaman, make_lavaman
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.train.grounding import GroundingConfig, train_grounding
 from lavaman_rl.train.configs import register_configs
+from lavaman_rl.threads import set_threads
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
@@ -73,7 +74,7 @@ def plot_predictions(dataset, preds: torch.Tensor, png: Path, n: int = 8) -> Non
 
 @hydra.main(config_path="config", config_name="grounding_ocid", version_base=None)
 def main(cfg: DictConfig) -> dict:
-    torch.set_num_threads(cfg.threads)
+    set_threads(cfg.threads)
     for method, spec in cfg.backbones.items():  # every backbone checked before any is trained
         check_backbone(method, str(spec))
     out = Path(cfg.out)

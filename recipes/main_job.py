@@ -28,7 +28,6 @@ import time
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.data.collect import collect_oracle_demos
@@ -41,6 +40,7 @@ from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.pretrain import pretrain
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.train.sim_pairs import generate_sim_pairs
+from lavaman_rl.threads import set_threads
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
@@ -89,7 +89,7 @@ def lift_over(mine: dict[str, list[float]], base: dict[str, list[float]]) -> dic
 
 def run(cfg: DictConfig) -> dict:
     t_start = time.time()
-    torch.set_num_threads(int(cfg.threads))
+    set_threads(int(cfg.threads))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = list(cfg.methods)

@@ -21,6 +21,7 @@ import shutil
 from pathlib import Path
 
 import torch
+from lavaman_rl.threads import set_threads
 
 
 def tabletop_recording(out: Path, steps: int, seed: int, episode_seed: int) -> Path:
@@ -78,7 +79,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.steps < 1 or args.demos < 1:
         ap.error(f"--steps and --demos must be >= 1, got {args.steps} and {args.demos}")
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     tabletop_recording(args.out, args.steps, args.seed, args.episode_seed)
     pretext_recording(args.out, args.demos)

@@ -32,6 +32,7 @@ from lavaman_rl.modules import load_lavaman  # noqa: E402
 from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy, with_action_codec  # noqa: E402
 from lavaman_rl.train.bc import BCConfig, train_bc  # noqa: E402
 from lavaman_rl.transforms import LavaManTransform  # noqa: E402
+from lavaman_rl.threads import set_threads
 
 
 class _Constant(torch.nn.Module):
@@ -53,7 +54,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--max-steps", type=int, default=100)
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
 
     model = load_lavaman("tiny-tabletop").eval()
     demos = task_demos(args.demos, args.n, (128, 128))

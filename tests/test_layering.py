@@ -18,7 +18,7 @@ SOURCES = {"lavaman_rl": ROOT / "lavaman_rl", "lavaman_rl.modules": ROOT / "modu
 # lower layers first; a unit may import its own package and any unit of a lower layer
 LAYERS = [
     ["keys"],
-    ["atomic", "images", "text", "workspace"],
+    ["atomic", "images", "text", "threads", "workspace"],
     ["modules", "envs"],
     ["transforms"],
     ["data", "viz"],

@@ -34,7 +34,7 @@ __all__ = ["Executor", "TaskFailures", "run_tasks", "seed_chunks", "Quota", "fil
 
 BACKENDS = ("local", "ray")
 # environment variables handed to the workers of a Ray cluster (which do not inherit the driver's environment)
-ENV_PREFIXES = ("LAVAMAN_", "MUJOCO_GL", "MS_", "OMP_NUM_THREADS")
+ENV_PREFIXES = ("LAVAMAN_", "MUJOCO_GL", "MS_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
 @dataclass
@@ -158,10 +158,10 @@ def _run_inline(fn, tasks, ex, desc, on_result) -> list:
 
 
 def _one_thread() -> None:
-    """Worker start: one core per task (Ray does the same through ``OMP_NUM_THREADS``)."""
-    import torch
+    """Worker start: one core per task, torch and BLAS alike (Ray does the same through ``OMP_NUM_THREADS``)."""
+    from lavaman_rl.threads import set_threads
 
-    torch.set_num_threads(1)
+    set_threads(1)
 
 
 def _run_pool(fn, tasks, ex, desc, on_result) -> list:

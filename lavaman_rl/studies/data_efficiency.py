@@ -34,6 +34,7 @@ from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, format_score, lift, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
+from lavaman_rl.threads import set_threads
 
 __all__ = ["Cell", "cell_dir", "shared_trainings", "run_cell", "read_cell", "aggregate", "merge", "check_targets", "markdown", "plot"]
 
@@ -130,13 +131,11 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     first ``min(n_demos, n_train_scenes)`` demonstrations (their seeds; ``train_scenes.json``).
     ``leader``: a cell that finished the same fine-tuning (``shared_trainings``); its checkpoints are
     copied instead of training. Returns ``read_cell``."""
-    import torch
-
     from lavaman_rl.evaluate.tabletop import evaluate_checkpoint
     from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
     from lavaman_rl.train.affordance import FinetuneConfig
 
-    torch.set_num_threads(int(threads))
+    set_threads(int(threads))
     out = cell_dir(root, cell.n_demos, cell.backbone, cell.task)
     store = DemoStore(Path(demos_root) / cell.task)
     if len(store) < cell.n_demos:

@@ -32,6 +32,7 @@ from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.core.precision import autocast_dtype, machine_info
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
+from lavaman_rl.threads import set_threads
 
 __all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "run_replicate", "scores", "paired_runs"]
 
@@ -166,7 +167,7 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
 
     if (rec := read_record(records, cell, train, model)) is not None:
         return rec
-    torch.set_num_threads(int(threads))
+    set_threads(int(threads))
     store = DemoStore(Path(demos_root) / cell.demo_task)
     need = cell.first_episode + cell.n_demos
     if len(store) < need:

@@ -31,6 +31,7 @@ from lavaman_rl.evaluate.tables import OOPP_TASKS, RAVENS_TASKS, write_json
 from lavaman_rl.studies.lift_study import summarise_records
 from lavaman_rl.studies.replicates import (best_checkpoint, cell_config, read_checked_record, val_scores,
                                            weights_sha256)
+from lavaman_rl.threads import set_threads
 
 __all__ = ["Target", "TARGETS", "TableCell", "target", "cells", "record_path", "read_record", "run_cell", "run_cell_with", "status",
            "summarise", "markdown"]
@@ -145,7 +146,7 @@ def run_cell(cell: TableCell, records: str | os.PathLike, work: str | os.PathLik
     if (rec := read_record(records, cell, train, model)) is not None:
         return rec
     tgt = target(cell.table)
-    torch.set_num_threads(int(threads))
+    set_threads(int(threads))
     need = cell.first_episode + cell.n_demos
     stores = {}
     for task in tgt.train_tasks:

@@ -53,6 +53,7 @@ from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 from lavaman_rl.core.checkpoint import (
     checkpoint_at, checkpoint_step, latest_checkpoint, load_checkpoint, save_checkpoint,
 )
+from lavaman_rl.threads import set_threads
 
 
 @dataclass
@@ -97,7 +98,7 @@ class PretrainConfig:
     final_eval: bool = True
     eval_batches: int = 8
     device: str = "auto"
-    threads: int = 0  # torch.set_num_threads; 0 = leave as is
+    threads: int = 0  # core.threads.set_threads (torch and BLAS); 0 = leave as is
 
     def __post_init__(self):
         self.image_size = tuple(int(v) for v in self.image_size)
@@ -369,7 +370,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
     out = Path(out_dir)
     d = init_distributed(cfg.device)
     if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
+        set_threads(cfg.threads)
     if d.main:
         out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
