@@ -26,7 +26,6 @@ from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.evaluate.tables import markdown_tables
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
-from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.threads import set_threads
 
@@ -46,7 +45,7 @@ def run(cfg: DictConfig) -> dict:
     root = Path(cfg.demos_root) if cfg.demos_root else out / "demos"
     stores = demo_stores(tasks, root, int(cfg.n_demos), cfg.mode)
     res = finetune_and_evaluate(
-        cfg.method, tasks, stores, out, FinetuneConfig(**OmegaConf.to_container(cfg.train)),
+        cfg.method, tasks, stores, out, OmegaConf.to_object(cfg.train),
         init=cfg.init, preset=cfg.model.preset, text_encoder=cfg.model.text_encoder,
         image_size=tuple(cfg.model.image_size),
         model_overrides=OmegaConf.to_container(cfg.model.overrides) if cfg.model.overrides else None,

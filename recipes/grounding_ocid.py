@@ -25,7 +25,7 @@ from lavaman_rl.data.grounding import OCIDRefDataset, generate_synthetic
 from lavaman_rl.evaluate.grounding import evaluate_grounding, grounding_table
 from lavaman_rl.modules import load_lavaman, make_lavaman
 from lavaman_rl.modules.zoo import check_backbone_source
-from lavaman_rl.train.grounding import GroundingConfig, train_grounding
+from lavaman_rl.train.grounding import train_grounding
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.threads import set_threads
 
@@ -86,7 +86,7 @@ def main(cfg: DictConfig) -> dict:
                            per_scene=g.per_scene, workers=g.workers)
         generate_synthetic(root, cfg.data.eval_split, g.eval_scenes, seed0=1_000_000, object_split=g.object_split,
                            per_scene=g.per_scene, workers=g.workers)
-    gcfg = GroundingConfig(**OmegaConf.to_container(cfg.train, resolve=True))
+    gcfg = OmegaConf.to_object(cfg.train)
     results, preds = {}, None
     for method, spec in cfg.backbones.items():
         model = backbone(str(spec), cfg)

@@ -36,7 +36,6 @@ from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, 
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
 from lavaman_rl.core.metrics_log import read_metrics
-from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.pretrain import pretrain
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.train.sim_pairs import generate_sim_pairs
@@ -113,7 +112,7 @@ def run(cfg: DictConfig) -> dict:
     times["pretrain"] = time.time() - t
 
     tasks = list(cfg.tasks)
-    ft = FinetuneConfig(**OmegaConf.to_container(cfg.finetune))
+    ft = OmegaConf.to_object(cfg.finetune)
     results, curves, scores = {}, {}, {}
     for m in methods:
         t = time.time()

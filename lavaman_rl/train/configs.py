@@ -13,7 +13,9 @@ group / name       dataclass                               used by (config node)
 =================  ======================================  ==============================================
 
 A recipe calls :func:`register_configs` before ``@hydra.main`` and names the node in its defaults list,
-e.g. ``- pretrain@pretrain: base``. It also registers two integer resolvers for values derived from
+e.g. ``- pretrain@pretrain: base``. The dataclass holds every default once: a recipe's YAML lists
+only the fields it changes (``tests/test_configs.py`` fails on a YAML value equal to the schema's
+default), and the recipe reads the node as its dataclass with ``OmegaConf.to_object(cfg.pretrain)``. It also registers two integer resolvers for values derived from
 others, ``${floordiv:${.steps},10}`` and ``${max:50,${floordiv:${.steps},3}}``. The knobs share names across the configs: ``steps``,
 ``warmup_steps``, ``batch_size``, ``save_every``, ``keep_last``, ``amp``, ``log_every``, ``seed``.
 """

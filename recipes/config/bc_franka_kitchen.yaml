@@ -36,13 +36,9 @@ demos:
 starts_per_demo: 4           # kitchen pretraining pairs: start frames per demo (first frame + evenly spaced ones); goal = last frame
 
 pretrain:                    # quick `tiny` goal-image pretraining on kitchen (start, goal, instruction) pairs (PretrainConfig)
-  preset: tiny
-  text_encoder: minilm
-  image_size: [224, 224]
   steps: 400                 # ~0.3 s of CPU per step for `tiny` at 224 x 224, batch 8
   model_overrides:           # LavaManConfig fields; the residual goal head starts from copying the start
     goal_residual: true      # image (see docs/model.md), the CPU pretraining default
-  batch_size: 8
   base_lr: 1.5e-3
   warmup_steps: ${max:1,${floordiv:${.steps},10}}
   eval_every: ${max:50,${floordiv:${.steps},3}}
@@ -50,13 +46,9 @@ pretrain:                    # quick `tiny` goal-image pretraining on kitchen (s
   save_every: ${.eval_every}
   eval_batches: 2
   threads: ${threads}
-  seed: 0
 
 bc:                          # BCConfig; its seed is each run's seed of `seeds`
   steps: 2000                # full protocol: 20000
-  batch_size: 32
-  lr: 1.0e-3
-  eval_every: 1000
 
 eval:
   episodes: 10               # full protocol: 50

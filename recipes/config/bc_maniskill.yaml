@@ -38,8 +38,6 @@ demos:
 
 bc:
   steps: 2000
-  batch_size: 32
-  lr: 1.0e-3
   eval_every: 2000           # evaluations during training (the last one is at bc.steps)
 
 eval:

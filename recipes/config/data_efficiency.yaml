@@ -26,23 +26,7 @@ threads: 1                     # torch threads per worker
 model:
   text_encoder: minilm
 train:                         # FinetuneConfig (steps / save_every come from budgets)
-  batch_size: 8
-  lr: 5.0e-4
-  backbone_lr: 1.0e-4
-  weight_decay: 1.0e-4
   warmup_steps: 30
-  grad_clip: 1.0
-  augment: true
-  max_angle: 3.141592653589793
-  max_shift: 0.1
-  freeze_backbone: false
-  amp: auto                   # bf16 on AVX512-BF16 / AMX CPUs, else fp32 (bf16 is emulated there: 11x slower)
-  keep_last: 0
-  log_every: 10
-  seed: 0
-  place_head: expanded
-  goal_loss: 0.0              # > 0: add the pretext loss on (observation, next observation) with this weight
-  freeze_goal: false          # keep the backbone's decoder and goal-image head frozen
 eval:
   n_val: 50                    # val seeds per checkpoint (the checkpoint is chosen on these)
   n_test: 50                   # test seeds, read once per cell

@@ -16,24 +16,8 @@ model:                       # scratch backbone when init is null; the backbone 
   text_encoder: minilm
 train:
   steps: 300
-  batch_size: 8
-  lr: 5.0e-4                 # head
-  backbone_lr: 1.0e-4
-  weight_decay: 1.0e-4
   warmup_steps: 30
-  grad_clip: 1.0
-  augment: true
-  max_angle: 3.141592653589793
-  max_shift: 0.1
-  freeze_backbone: false
-  amp: auto                   # bf16 on AVX512-BF16 / AMX CPUs, else fp32 (bf16 is emulated there: 11x slower)
   save_every: 100
-  keep_last: 0
-  log_every: 10
-  seed: 0
-  place_head: expanded       # expanded (the paper's 36-channel map) | transport (CLIPort's rotated-crop correlation)
-  goal_loss: 0.0              # > 0: add the pretext loss on (observation, next observation) with this weight
-  freeze_goal: false          # keep the backbone's decoder and goal-image head frozen
 eval:
   n_val: 3                   # val seeds per task per checkpoint (CLIPort: checkpoint chosen on val)
   n_test: 10                 # test seeds per task (paper: 100)

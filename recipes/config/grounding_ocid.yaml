@@ -21,8 +21,6 @@ backbones:                   # method name -> shipped weights name (tiny-tableto
 image_size: [224, 224]       # used by scratch backbones; checkpoints keep their own size
 text_encoder: minilm
 
-train: {steps: 600, batch_size: 32, lr: 1.0e-3, weight_decay: 1.0e-4, giou_weight: 1.0, hidden: 256,
-        freeze_backbone: true, seed: 0, log_every: 50}
 threads: 2
 
 hydra:

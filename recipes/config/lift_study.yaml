@@ -35,18 +35,7 @@ only: null
 workers: 2                     # cells at once (processes); cells sharing a training run in one worker, in order
 threads: 1                     # torch threads per worker
 train:                         # FinetuneConfig (steps / save_every / seed per run come from above)
-  batch_size: 8
-  lr: 5.0e-4
-  backbone_lr: 1.0e-4
-  weight_decay: 1.0e-4
   warmup_steps: 30
-  grad_clip: 1.0
-  augment: true
-  max_angle: 3.141592653589793
-  max_shift: 0.1
-  amp: auto                    # bf16 on AVX512-BF16 / AMX CPUs, else fp32
-  keep_last: 0
-  seed: 0
   map_stride: 2                # half-resolution maps, 3x cheaper steps (docs/tabletop_finetune.md, "Half-resolution maps")
 eval:
   n_val: 50                    # val seeds per checkpoint (selection)

@@ -36,29 +36,14 @@ pretrain:                      # the short pretraining of the `lavaman` row (net
   warmup_steps: 30
   steps: 600
   amp: fp32                    # tiny matmuls: bf16 no faster on these CPUs (docs/pretraining.md)
-  mask_ratio: 0.95
-  seed: 0
   eval_every: 150              # a quarter of the steps
   viz_every: 150
   save_every: 150
   threads: ${threads}
 finetune:
   steps: 360
-  batch_size: 8
-  lr: 5.0e-4
-  backbone_lr: 1.0e-4
-  weight_decay: 1.0e-4
   warmup_steps: 30
-  grad_clip: 1.0
-  augment: true
-  max_angle: 3.141592653589793
-  max_shift: 0.1
-  freeze_backbone: false
-  amp: auto                   # bf16 on AVX512-BF16 / AMX CPUs, else fp32 (bf16 is emulated there: 11x slower)
   save_every: 120              # 3 checkpoints to choose from on val seeds
-  keep_last: 0
-  log_every: 10
-  seed: 0
 eval:
   n_val: 30                    # val seeds per task per checkpoint
   n_test: 50                   # test seeds per task (paper: 100); 95 % bootstrap intervals over them

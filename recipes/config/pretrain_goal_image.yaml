@@ -8,7 +8,7 @@
 defaults:
   - pretrain@pretrain: base     # the schema and its defaults
   - _self_
-  - pretrain_preset: tiny_cpu   # after _self_: the preset's values win over the defaults below
+  - pretrain_preset: tiny_cpu   # after _self_: the preset's values win over the schema's defaults
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: disabled
 
@@ -32,39 +32,6 @@ data:
     train: {put-block-in-bowl: 600, stack-block-pyramid-seq: 200, packing-seen-objects-seq: 30}  # ~2,170 pairs, ~3 min
     heldout: {put-block-in-bowl: 10, stack-block-pyramid-seq: 5, packing-seen-objects-seq: 2}
     heldout_inter: {}  # OOPP held-out classes (val split), e.g. {packing-objects-inter-seq: 200}
-
-
-pretrain:
-  text_encoder: minilm  # offline default; clip / clip:<dir> for the paper's CLIP text tokens
-  model_overrides: {}   # any LavaManConfig field
-  # paper Fig. 6
-  mask_ratio: 0.95
-  fusion: true          # false: no fusion blocks, text only as decoder memory
-  asymmetric_mask: true # false: the start image is masked too
-  start_mask_ratio: 0.75
-  language: true        # false: train with empty instructions (the no-language baseline)
-  # data
-  val_fraction: 0.1     # used when data.heldout is null and data.pairs is given
-  source_weights: null  # e.g. {oopp: 0.5, bridge: 0.25, droid: 0.25}; null = every pair equally likely
-  num_workers: 0
-  resized_copy: false   # true: train on a copy of the pairs resized once to pretrain.image_size (${out}/cache)
-  # optimisation
-  base_lr: 1.5e-4       # lr = base_lr * global_batch / 256
-  min_lr: 0.0
-  weight_decay: 0.05
-  betas: [0.9, 0.95]
-  grad_clip: 0.0        # <= 0: off
-  amp: auto             # auto (bf16 on CUDA / AVX512-BF16 CPUs) | bf16 | fp32
-  seed: 0
-  # logging and checkpoints
-  log_every: 10
-  eval_every: 100
-  viz_every: 100
-  save_every: 100
-  keep_last: 2
-  stop_after: null      # end this invocation after this step (the run stays resumable)
-  eval_batches: 8
-  threads: 0
 
 hydra:
   run:

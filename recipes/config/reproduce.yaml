@@ -28,18 +28,7 @@ only: null
 workers: 2                     # cells at once (processes)
 threads: 1                     # torch threads per cell
 train:                         # FinetuneConfig (steps / save_every / seed per run come from the budget)
-  batch_size: 8
-  lr: 5.0e-4
-  backbone_lr: 1.0e-4
-  weight_decay: 1.0e-4
   warmup_steps: 30
-  grad_clip: 1.0
-  augment: true
-  max_angle: 3.141592653589793
-  max_shift: 0.1
-  amp: auto                    # bf16 on AVX512-BF16 / AMX CPUs, else fp32
-  keep_last: 0
-  seed: 0
   map_stride: 2                # half-resolution affordance maps (docs/tabletop_finetune.md, "Half-resolution maps")
 eval:
   n_val: 20                    # val seeds per task and checkpoint (selection on the average over the table's tasks)
