@@ -7,25 +7,23 @@ text → masker → Siamese encoder → fusion → decoder → goal-image head.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
 
 from .decoder import GoalDecoder, StartStreamDecoder
 from .fusion import BiAttentionFusion, Fusion
 from .heads.goal_image import GoalImageHead
 from .masking import GoalMasker
 from .pixels import PIXEL_NORMS
+from .pretrained import CONFIG_NAME, Pretrained, read_config
 from .text import TextEncoder, make_text_encoder
 from .vit import SiameseViT
 
@@ -139,7 +137,7 @@ PRESETS: dict[str, dict] = {
 }
 
 
-class LavaMan(TensorDictSequential):
+class LavaMan(Pretrained, TensorDictSequential):
     """text → masker → encoder → fusion → decoder → head. Input: ``OBS_IMAGE`` uint8 ``[B,3,H,W]``,
     ``INSTRUCTION`` (B strings), optional ``GOAL_IMAGE`` (absent → goal fully masked) and
     ``GOAL_HIDDEN`` (used instead of sampling). Outputs: the ``("lavaman", ...)`` keys of ``lavaman_rl/keys.py``.
@@ -156,6 +154,49 @@ class LavaMan(TensorDictSequential):
     fusion = property(lambda self: self.module[3])
     decoder = property(lambda self: self.module[4])
     head = property(lambda self: self.module[5])
+
+    # -- save_pretrained / from_pretrained (modules.pretrained) -------------------------------------
+    def pretrained_config(self) -> dict:
+        cfg = dataclasses.asdict(self.config)
+        cfg["image_size"] = list(cfg["image_size"])
+        return cfg
+
+    def pretrained_state(self) -> dict[str, torch.Tensor]:
+        """The network without the frozen text tower (rebuilt from ``config.text_encoder``)."""
+        return {k: v for k, v in self.state_dict().items() if not k.startswith(_TEXT_PREFIX)}
+
+    @classmethod
+    def from_config(cls, config: dict, directory: Path, map_location="cpu", text_encoder=None) -> "LavaMan":
+        """``text_encoder`` overrides the stored spec (needed for custom encoders, or to point CLIP at
+        another directory)."""
+        cfg = _config_from_dict(config, Path(directory) / CONFIG_NAME)
+        spec = text_encoder if text_encoder is not None else cfg.text_encoder
+        if isinstance(spec, str) and spec.startswith("custom:"):
+            raise ValueError(f"{directory} was saved with a custom text encoder ({spec}); pass text_encoder=<instance>")
+        text = make_text_encoder(spec, pad_features=cfg.text_pad_features)
+        if text.dim != cfg.text_dim:
+            raise ValueError(f"text encoder {getattr(text, 'spec', spec)!r} has dim {text.dim}, "
+                             f"the checkpoint expects {cfg.text_dim}")
+        return build_lavaman(cfg, text)
+
+    def load_pretrained_state(self, state: dict, directory: Path) -> None:
+        missing, unexpected = self.load_state_dict(state, strict=False)
+        missing = [k for k in missing if not k.startswith(_TEXT_PREFIX)]
+        if missing or unexpected:
+            raise ValueError(f"checkpoint {directory} does not match its config: missing {missing}, unexpected {unexpected}")
+
+    @classmethod
+    def from_pretrained(cls, directory: str | os.PathLike, map_location: str | torch.device = "cpu",
+                        text_encoder: "str | TextEncoder | None" = None) -> "LavaMan":
+        """A model written by ``save_pretrained``, or shipped weights by name
+        (``LavaMan.from_pretrained("tiny-tabletop")``, see :mod:`lavaman_rl.modules.zoo`)."""
+        from .zoo import SHIPPED, is_shipped_name, shipped_dir
+
+        if is_shipped_name(directory):
+            directory = shipped_dir(directory)
+        elif isinstance(directory, str) and not Path(directory).exists():
+            raise FileNotFoundError(f"{directory!r} is neither a directory nor a shipped model name ({sorted(SHIPPED)})")
+        return super().from_pretrained(directory, map_location, text_encoder=text_encoder)
 
     def loss(self, td: TensorDictBase) -> torch.Tensor:
         """Runs the model on ``td`` (needs ``GOAL_IMAGE``) and returns the scalar masked-patch MSE."""
@@ -278,68 +319,33 @@ def encoder_fusion(model: LavaMan) -> TensorDictSequential:
 _TEXT_PREFIX = "module.0."
 
 
-def save_lavaman(model: LavaMan, directory: str | os.PathLike) -> Path:
-    """Writes ``model.safetensors`` (trainable network, without the frozen text tower) and
-    ``config.json`` (the text encoder is referenced by its spec) atomically; returns the directory."""
-    out = Path(directory)
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items() if not k.startswith(_TEXT_PREFIX)}
-    atomic_write(out / "model.safetensors", lambda p: save_file(state, p, metadata={"format": "pt"}))
-    cfg = dataclasses.asdict(model.config)
-    cfg["image_size"] = list(cfg["image_size"])
-    atomic_write_text(out / "config.json", json.dumps(cfg, indent=2))
-    return out
-
-
-def load_config(directory: str | os.PathLike) -> LavaManConfig:
-    """The :class:`LavaManConfig` in ``directory/config.json``; errors name the file when it is
-    missing, corrupt, or holds fields this version does not know."""
-    from lavaman_rl.atomic import read_json
-
-    path = Path(directory) / "config.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"no LaVA-Man config at {str(path)!r} (expected a directory written by save_lavaman)")
-    raw = read_json(path, "LaVA-Man config")
-    if not isinstance(raw, dict):
-        raise ValueError(f"LaVA-Man config {str(path)!r}: expected a JSON object, got {type(raw).__name__}")
+def _config_from_dict(raw: dict, path: Path) -> LavaManConfig:
     names = {f.name for f in dataclasses.fields(LavaManConfig)}
     unknown = sorted(set(raw) - names)
     if unknown:
         raise ValueError(f"LaVA-Man config {str(path)!r}: unknown fields {unknown}; known: {sorted(names)}")
+    raw = dict(raw)
     if "image_size" in raw:
         raw["image_size"] = tuple(raw["image_size"])
     return LavaManConfig(**raw)
 
 
+
+
+def save_lavaman(model: LavaMan, directory: str | os.PathLike) -> Path:
+    """``model.save_pretrained(directory)``: ``model.safetensors`` (the network without the frozen text
+    tower) and ``config.json`` (the text encoder referenced by its spec); returns the directory."""
+    return model.save_pretrained(directory)
+
+
+def load_config(directory: str | os.PathLike) -> LavaManConfig:
+    """The :class:`LavaManConfig` in ``directory/config.json``; errors name the file when it is
+    missing, corrupt, of another model type, or holds fields this version does not know."""
+    return _config_from_dict(read_config(directory, "LavaMan"), Path(directory) / CONFIG_NAME)
+
+
 def load_lavaman(directory: str | os.PathLike, text_encoder: str | TextEncoder | None = None,
                  map_location: str | torch.device = "cpu") -> LavaMan:
-    """Rebuilds a model written by :func:`save_lavaman`, or shipped weights by name
-    (``load_lavaman("tiny-tabletop")``, see :mod:`lavaman_rl.modules.zoo`). ``text_encoder``
-    overrides the stored spec (needed for custom encoders, or to point CLIP at another directory)."""
-    from .zoo import is_shipped_name, shipped_dir
-
-    if is_shipped_name(directory):
-        directory = shipped_dir(directory)
-    elif isinstance(directory, str) and not Path(directory).exists():
-        from .zoo import SHIPPED
-
-        raise FileNotFoundError(f"{directory!r} is neither a directory nor a shipped model name ({sorted(SHIPPED)})")
-    config = load_config(directory)
-    spec = text_encoder if text_encoder is not None else config.text_encoder
-    if isinstance(spec, str) and spec.startswith("custom:"):
-        raise ValueError(f"{directory} was saved with a custom text encoder ({spec}); pass text_encoder=<instance>")
-    text = make_text_encoder(spec, pad_features=config.text_pad_features)
-    if text.dim != config.text_dim:
-        raise ValueError(f"text encoder {getattr(text, 'spec', spec)!r} has dim {text.dim}, the checkpoint expects {config.text_dim}")
-    model = build_lavaman(config, text)
-    weights = Path(directory) / "model.safetensors"
-    if not weights.is_file():
-        raise FileNotFoundError(f"LaVA-Man weights {str(weights)!r} do not exist (config.json is there)")
-    try:
-        state = load_file(str(weights), device=str(map_location))
-    except Exception as e:  # safetensors raises its own SafetensorError for truncated / foreign files
-        raise ValueError(f"LaVA-Man weights {str(weights)!r} are corrupt: {e}") from e
-    missing, unexpected = model.load_state_dict(state, strict=False)
-    missing = [k for k in missing if not k.startswith(_TEXT_PREFIX)]
-    if missing or unexpected:
-        raise ValueError(f"checkpoint {directory} does not match its config: missing {missing}, unexpected {unexpected}")
-    return model.to(map_location)
+    """``LavaMan.from_pretrained(directory, map_location, text_encoder=...)``: a model written by
+    :func:`save_lavaman`, or shipped weights by name (``load_lavaman("tiny-tabletop")``)."""
+    return LavaMan.from_pretrained(directory, map_location, text_encoder=text_encoder)

@@ -18,17 +18,18 @@ from omegaconf import DictConfig
 from lavaman_rl.evaluate.tables import markdown_tables, plot_results, write_results
 from lavaman_rl.evaluate.tabletop import evaluate_checkpoint, select_checkpoint
 from lavaman_rl.core.checkpoint import list_checkpoints
+from lavaman_rl.modules.heads.affordance import is_affordance_checkpoint
 from lavaman_rl.threads import set_threads
 
 
 def resolve(path: str, tasks: list[str], n_val: int, method: str, mode: str) -> Path:
     """A checkpoint dir as is; a fine-tuning run dir → its checkpoint with the best val score."""
     p = Path(path)
-    if (p / "head.json").is_file():
+    if is_affordance_checkpoint(p):
         return p
     ckpts = list_checkpoints(p / "checkpoints")
     if not ckpts:
-        raise FileNotFoundError(f"methods.{method}={path!r}: neither a checkpoint (head.json) nor a run dir with checkpoints/")
+        raise FileNotFoundError(f"methods.{method}={path!r}: neither a checkpoint (save_affordance) nor a run dir with checkpoints/")
     if len(ckpts) == 1 or n_val <= 0:
         return ckpts[-1]
     best, _ = select_checkpoint(ckpts, tasks, n_val, method=method, mode=mode)

@@ -7,7 +7,7 @@
 
 Writes ``results.json`` ({method: {Minimum, Medium, Maximum, Total: {acc, n}}}), ``results.md`` (the
 table), ``predictions.png`` (a few evaluation images with target and predicted boxes) and, per method,
-``<method>/metrics.jsonl`` and ``<method>/box_head.{safetensors,json}`` (``load_box_head``).
+``<method>/metrics.jsonl`` and the box head in ``<method>/`` (``config.json`` + ``model.safetensors``, ``load_box_head``).
 """
 
 from __future__ import annotations

@@ -209,7 +209,7 @@ def test_recipe_tests_an_unseen_class_task_with_the_seen_task_s_fine_tuning(tmp_
     assert rows[tasks[1]]["trained_in"] == tasks[0] and rows[tasks[0]]["trained_in"] is None
     seq, inter = (cell_dir(tmp_path, 1, "scratch", t) for t in tasks)
     for ckpt in ("step_000002", "step_000004"):
-        a, b = (d / "checkpoints" / ckpt / "head.safetensors" for d in (seq, inter))
+        a, b = (d / "checkpoints" / ckpt / "model.safetensors" for d in (seq, inter))
         assert a.read_bytes() == b.read_bytes()
     for d, t in ((seq, tasks[0]), (inter, tasks[1])):  # each cell chose and tested on its own task
         val = json.loads((d / "val.json").read_text())

@@ -24,7 +24,7 @@ from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
 from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.workspace import BOUNDS
-from lavaman_rl.modules.heads.affordance import load_affordance
+from lavaman_rl.modules.heads.affordance import is_affordance_checkpoint, load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.workspace import pixels_to_xyz, xy_to_pixels
 
@@ -36,21 +36,21 @@ __all__ = ["Plan", "DeployPipeline", "load_policy"]
 
 
 def load_policy(path: str | os.PathLike) -> AffordancePolicy:
-    """A trained policy from a checkpoint dir (``head.json``, written by ``save_affordance``) or a
+    """A trained policy from a checkpoint dir (written by ``save_affordance``) or a
     fine-tuning run dir (the checkpoint its ``results.json`` names, else its latest checkpoint)."""
     p = Path(path)
-    if (p / "head.json").is_file():
+    if is_affordance_checkpoint(p):
         return AffordancePolicy(load_affordance(p))
     ckpts = list_checkpoints(p / "checkpoints")
     if not ckpts:
-        raise FileNotFoundError(f"policy={str(path)!r}: neither a checkpoint dir (head.json) nor a fine-tuning "
+        raise FileNotFoundError(f"policy={str(path)!r}: neither a checkpoint dir (save_affordance) nor a fine-tuning "
                                 "run dir with checkpoints/step_*")
     best = ckpts[-1]
     if (p / "results.json").is_file():
         name = read_json(p / "results.json", "fine-tuning results").get("checkpoint")
         if name is not None:
             best = p / "checkpoints" / name
-            if not (best / "head.json").is_file():
+            if not is_affordance_checkpoint(best):
                 raise FileNotFoundError(f"policy={str(path)!r}: results.json names checkpoint {name!r}, "
                                         f"which is missing under {p / 'checkpoints'}")
     return AffordancePolicy(load_affordance(best))

@@ -24,23 +24,25 @@ around the pick cross-correlated with a key map, ``modules/heads/transport.py``)
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
 import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import read_json
 from lavaman_rl.images import resize_uint8
 
 from ..pixels import normalize
+from ..pretrained import CONFIG_NAME, Pretrained, read_weights
 from .transport import TransportQuery, correlate, rotated_crops
+
+BACKBONE_DIR = "backbone"  # the backbone's save_pretrained directory inside an affordance checkpoint
+LEGACY_CONFIG, LEGACY_WEIGHTS = "head.json", "head.safetensors"  # the layout before save_pretrained
 
 __all__ = ["AffordanceHead", "AffordanceHeadConfig", "PLACE_HEADS", "upsample_factors", "native_cell_size"]
 
@@ -366,7 +368,7 @@ def bin_yaw(k: torch.Tensor, rotations: int = 36) -> torch.Tensor:
     return torch.where(yaw > math.pi, yaw - 2 * math.pi, yaw)
 
 
-class LavaManAffordance(TensorDictModuleBase):
+class LavaManAffordance(Pretrained, TensorDictModuleBase):
     """LaVA-Man backbone (goal fully masked) + :class:`AffordanceHead`.
 
     Reads ``OBS_IMAGE`` uint8 ``[B, 3, H, W]``, ``OBS_HEIGHT`` ``[B, 1, H, W]``, ``INSTRUCTION``
@@ -377,6 +379,11 @@ class LavaManAffordance(TensorDictModuleBase):
     resized to ``backbone_size`` (default: one token per ``cell_size`` pixels, e.g. 320×160 for patch 16
     and cell 16, 160×80 for patch 8 and cell 16 or for patch 16 and cell 32); the head works at full
     resolution. ``freeze_backbone=True`` trains the head only.
+
+    Saved with ``save_pretrained(directory)`` (:mod:`~lavaman_rl.modules.pretrained`): ``config.json``
+    (the head's config, ``freeze_backbone``, ``backbone_size``), ``model.safetensors`` (the head) and
+    ``backbone/`` (the backbone's own ``save_pretrained`` directory); ``from_pretrained`` also reads
+    the layout of earlier checkpoints (``head.json`` + ``head.safetensors`` + ``backbone/``).
     """
 
     in_keys = [keys.OBS_IMAGE, keys.OBS_HEIGHT, keys.INSTRUCTION]
@@ -405,6 +412,46 @@ class LavaManAffordance(TensorDictModuleBase):
         if freeze_backbone:
             backbone.requires_grad_(False)
 
+    # -- save_pretrained / from_pretrained (modules.pretrained) -------------------------------------
+    def pretrained_config(self) -> dict:
+        return {"head": self.head.cfg.to_dict(), "freeze_backbone": self.freeze_backbone,
+                "backbone_size": list(self.backbone_size)}
+
+    def pretrained_state(self) -> dict[str, torch.Tensor]:
+        return self.head.state_dict()  # the backbone is saved in backbone/
+
+    def save_extra(self, directory: Path) -> None:
+        self.backbone.save_pretrained(directory / BACKBONE_DIR)
+
+    @classmethod
+    def from_config(cls, config: dict, directory: Path, map_location="cpu") -> "LavaManAffordance":
+        from ..lavaman import LavaMan
+
+        head = AffordanceHead(AffordanceHeadConfig.from_dict(config["head"]))
+        backbone = LavaMan.from_pretrained(Path(directory) / BACKBONE_DIR, map_location)
+        return cls(backbone, head, bool(config.get("freeze_backbone", False)), tuple(config["backbone_size"]))
+
+    def load_pretrained_state(self, state: dict, directory: Path) -> None:
+        try:
+            self.head.load_state_dict(state)
+        except RuntimeError as e:
+            raise ValueError(f"head weights in {str(directory)!r} do not match its config: {e}") from None
+
+    @classmethod
+    def from_pretrained(cls, directory, map_location: str | torch.device = "cpu") -> "LavaManAffordance":
+        d = Path(directory)
+        if not (d / CONFIG_NAME).is_file() and (d / LEGACY_CONFIG).is_file():  # the layout before save_pretrained
+            meta = read_json(d / LEGACY_CONFIG, "affordance head config")
+            config = {"head": meta, "freeze_backbone": meta.get("freeze_backbone", False),
+                      "backbone_size": meta["backbone_size"]}
+            model = cls.from_config(config, d, map_location)
+            model.load_pretrained_state(read_weights(d, map_location, LEGACY_WEIGHTS), d)
+            return model.to(map_location)
+        if not (d / CONFIG_NAME).is_file():
+            raise FileNotFoundError(f"no affordance checkpoint at {str(d)!r} (expected config.json, "
+                                    f"model.safetensors and backbone/, written by save_pretrained)")
+        return super().from_pretrained(d, map_location)
+
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         inp = td.select(keys.OBS_IMAGE, keys.INSTRUCTION, strict=True)
         inp.set(keys.OBS_IMAGE, resize_uint8(inp.get(keys.OBS_IMAGE), self.backbone_size))
@@ -426,33 +473,25 @@ def make_affordance_model(backbone, freeze_backbone: bool = False, backbone_size
 
 
 def save_affordance(model: LavaManAffordance, directory) -> Path:
-    """``directory/backbone/`` (``save_lavaman``) + ``head.safetensors`` + ``head.json``, atomically per file."""
-    from ..lavaman import save_lavaman
-
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    save_lavaman(model.backbone, out / "backbone")
-    state = {k: v.detach().cpu().contiguous() for k, v in model.head.state_dict().items()}
-    atomic_write(out / "head.safetensors", lambda p: save_file(state, p, metadata={"format": "pt"}))
-    meta = {**model.head.cfg.to_dict(), "freeze_backbone": model.freeze_backbone,
-            "backbone_size": list(model.backbone_size)}
-    atomic_write_text(out / "head.json", json.dumps(meta, indent=2))
-    return out
+    """``model.save_pretrained(directory)``."""
+    return model.save_pretrained(directory)
 
 
 def load_affordance(directory, map_location: str = "cpu") -> LavaManAffordance:
-    """Rebuilds a model written by :func:`save_affordance`."""
-    from ..lavaman import load_lavaman
+    """``LavaManAffordance.from_pretrained(directory, map_location)``."""
+    return LavaManAffordance.from_pretrained(directory, map_location)
 
+
+def is_affordance_checkpoint(directory) -> bool:
+    """Whether ``directory`` holds a saved :class:`LavaManAffordance` (either layout)."""
     d = Path(directory)
-    if not (d / "head.json").is_file():
-        raise FileNotFoundError(f"no affordance checkpoint at {str(d)!r} (expected head.json, head.safetensors, backbone/)")
-    meta = json.loads((d / "head.json").read_text())
-    head = AffordanceHead(AffordanceHeadConfig.from_dict(meta))
-    head.load_state_dict(load_file(str(d / "head.safetensors"), device=str(map_location)))
-    backbone = load_lavaman(d / "backbone", map_location=map_location)
-    return LavaManAffordance(backbone, head, bool(meta.get("freeze_backbone", False)),
-                             tuple(meta["backbone_size"])).to(map_location)
+    if (d / LEGACY_CONFIG).is_file():
+        return True
+    try:
+        return read_json(d / CONFIG_NAME, "model config", missing={}).get("model_type") == "LavaManAffordance"
+    except ValueError:
+        return False
 
 
-__all__ += ["rotation_bin", "bin_yaw", "LavaManAffordance", "make_affordance_model", "save_affordance", "load_affordance"]
+__all__ += ["rotation_bin", "bin_yaw", "LavaManAffordance", "make_affordance_model", "save_affordance", "load_affordance",
+            "is_affordance_checkpoint"]

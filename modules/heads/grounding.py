@@ -9,24 +9,23 @@ sigmoid; the output is the normalised box ``(x1, y1, x2, y2)`` written to ``GROU
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
 from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lavaman_rl import keys
-from lavaman_rl.atomic import atomic_write, atomic_write_text
+from lavaman_rl.atomic import read_json
 
+from ..pretrained import CONFIG_NAME, Pretrained, read_weights
 from ..vit import attend
 
 __all__ = ["BoxHead", "make_box_head", "save_box_head", "load_box_head", "box_iou", "giou_loss"]
 
 
-class BoxHead(nn.Module):
+class BoxHead(Pretrained, nn.Module):
     """``forward(fused [B,N,D], fused_text [B,L,Dt], text_mask [B,L]) -> box [B, 4]`` (normalised
     xyxy). ``text_width`` Dt defaults to ``width`` D (fusion that projects the text to D); the
     bi-attention fusion of ``ref``/``b16`` keeps the text at its own width."""
@@ -42,6 +41,14 @@ class BoxHead(nn.Module):
         self.mlp = nn.Sequential(nn.LayerNorm(width + self.text_width), nn.Linear(width + self.text_width, hidden),
                                  nn.GELU(), nn.Linear(hidden, 4))
 
+    def pretrained_config(self) -> dict:
+        return {"width": self.width, "hidden": self.mlp[1].out_features, "heads": self.heads,
+                "text_width": self.text_width}
+
+    @classmethod
+    def from_config(cls, config: dict, directory: Path, map_location="cpu") -> "BoxHead":
+        return cls(**config)
+
     def forward(self, fused: torch.Tensor, fused_text: torch.Tensor, text_mask: torch.Tensor) -> torch.Tensor:
         if (fused.ndim != 3 or fused_text.ndim != 3 or fused.shape[-1] != self.width
                 or fused_text.shape[-1] != self.text_width):
@@ -55,32 +62,32 @@ class BoxHead(nn.Module):
         return torch.stack([cx - w / 2, cy - hh / 2, cx + w / 2, cy + hh / 2], -1).clamp(0.0, 1.0)
 
 
+def _as_module(box: BoxHead) -> TensorDictModule:
+    return TensorDictModule(box, in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_VALID], out_keys=[keys.GROUNDING_PRED])
+
+
 def make_box_head(width: int, hidden: int = 256, heads: int = 4, text_width: int | None = None) -> TensorDictModule:
     """:class:`BoxHead` reading ``FUSED``, ``FUSED_TEXT``, ``TEXT_VALID`` and writing ``GROUNDING_PRED``."""
-    return TensorDictModule(BoxHead(width, hidden, heads, text_width), in_keys=[keys.FUSED, keys.FUSED_TEXT, keys.TEXT_VALID],
-                            out_keys=[keys.GROUNDING_PRED])
+    return _as_module(BoxHead(width, hidden, heads, text_width))
+
+
+_LEGACY_CONFIG, _LEGACY_WEIGHTS = "box_head.json", "box_head.safetensors"  # the layout before save_pretrained
 
 
 def save_box_head(head: TensorDictModule, directory: str | os.PathLike) -> Path:
-    """``directory/box_head.safetensors`` + ``box_head.json`` (its sizes), each written atomically."""
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    box = head.module
-    state = {k: v.detach().cpu().contiguous() for k, v in box.state_dict().items()}
-    atomic_write(out / "box_head.safetensors", lambda tmp: save_file(state, tmp))
-    atomic_write_text(out / "box_head.json", json.dumps({"width": box.width, "hidden": box.mlp[1].out_features,
-                                                         "heads": box.heads, "text_width": box.text_width}))
-    return out
+    """``head.module.save_pretrained(directory)``: ``config.json`` (its sizes) + ``model.safetensors``."""
+    return head.module.save_pretrained(directory)
 
 
 def load_box_head(directory: str | os.PathLike, map_location: str = "cpu") -> TensorDictModule:
-    """The head :func:`save_box_head` wrote to ``directory``."""
+    """The head :func:`save_box_head` wrote to ``directory`` (or the earlier ``box_head.json`` +
+    ``box_head.safetensors`` layout), as the ``TensorDictModule`` of :func:`make_box_head`."""
     d = Path(directory)
-    if not (d / "box_head.json").is_file() or not (d / "box_head.safetensors").is_file():
-        raise FileNotFoundError(f"no box head at {str(d)!r} (expected box_head.json and box_head.safetensors)")
-    head = make_box_head(**json.loads((d / "box_head.json").read_text()))
-    head.module.load_state_dict(load_file(str(d / "box_head.safetensors"), device=str(map_location)))
-    return head
+    if not (d / CONFIG_NAME).is_file() and (d / _LEGACY_CONFIG).is_file():
+        box = BoxHead(**read_json(d / _LEGACY_CONFIG, "box head config"))
+        box.load_pretrained_state(read_weights(d, map_location, _LEGACY_WEIGHTS), d)
+        return _as_module(box.to(map_location))
+    return _as_module(BoxHead.from_pretrained(d, map_location))
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

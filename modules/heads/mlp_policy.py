@@ -4,7 +4,8 @@
 MLP with hidden sizes (256, 256) and a batch norm in front). As a ``TensorDictModule`` it reads
 ``("lavaman", "embedding")`` ``[B, E]`` and ``("observation", "state")`` ``[B, S]`` and writes
 ``"action"`` ``[B, A]``. :class:`ActionCodec` changes what it regresses (e.g. joint targets relative to
-the joint positions, standardised) and maps its output back to env actions.
+the joint positions, standardised) and maps its output back to env actions. Both save with
+``save_pretrained(directory)`` and load with ``from_pretrained(directory)`` (:mod:`~lavaman_rl.modules.pretrained`).
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ from torch import nn
 
 from lavaman_rl import keys
 
+from ..pretrained import Pretrained
+
 __all__ = ["ActionCodec", "MLPPolicy", "make_mlp_policy", "with_action_codec"]
 
 
-class MLPPolicy(nn.Module):
+class MLPPolicy(Pretrained, nn.Module):
     """``forward(embedding [*B, E], state [*B, S]) -> action [*B, A]`` (unbounded; envs clip).
 
     ``state_index``: the state entries the MLP sees (e.g. positions without velocities; ``state_dim`` is
@@ -36,6 +39,7 @@ class MLPPolicy(nn.Module):
         if embed_dim < 0 or state_dim < 0 or embed_dim + state_dim == 0:
             raise ValueError(f"embed_dim/state_dim: expected non-negative with a positive sum, got {embed_dim}, {state_dim}")
         self.embed_dim, self.state_dim, self.action_dim = int(embed_dim), int(state_dim), int(action_dim)
+        self.hidden = tuple(int(h) for h in hidden)
         layers: list[nn.Module] = [nn.BatchNorm1d(embed_dim + state_dim)]
         width = embed_dim + state_dim
         for h in hidden:
@@ -43,6 +47,15 @@ class MLPPolicy(nn.Module):
             width = h
         layers.append(nn.Linear(width, action_dim))
         self.net = nn.Sequential(*layers)
+
+    def pretrained_config(self) -> dict:
+        return {"embed_dim": self.embed_dim, "state_dim": self.state_dim, "action_dim": self.action_dim,
+                "hidden": list(self.hidden),
+                "state_index": None if self.state_index is None else self.state_index.tolist()}
+
+    @classmethod
+    def from_config(cls, config: dict, directory, map_location="cpu") -> "MLPPolicy":
+        return cls(**{**config, "hidden": tuple(config["hidden"])})
 
     def forward(self, embedding: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
         if embedding.shape[-1] != self.embed_dim:
@@ -69,7 +82,7 @@ def make_mlp_policy(embed_dim: int, state_dim: int = 9, action_dim: int = 9,
     return TensorDictModule(net, in_keys=in_keys, out_keys=[action_key])
 
 
-class ActionCodec(nn.Module):
+class ActionCodec(Pretrained, nn.Module):
     """What the MLP regresses, and back: ``raw = (action - state[..., :R] - loc) / scale`` for training
     targets (``encode``), ``action = raw * scale + loc + state[..., :R]`` for the env (``forward``), with
     the state's first ``R = residual_dims`` entries padded with zeros to the action's size ``[A]``.
@@ -89,6 +102,13 @@ class ActionCodec(nn.Module):
         self.action_dim, self.residual_dims, self.min_scale = int(action_dim), int(residual_dims), float(min_scale)
         self.register_buffer("loc", torch.zeros(action_dim))
         self.register_buffer("scale", torch.ones(action_dim))
+
+    def pretrained_config(self) -> dict:  # loc / scale are buffers, in model.safetensors
+        return {"action_dim": self.action_dim, "residual_dims": self.residual_dims, "min_scale": self.min_scale}
+
+    @classmethod
+    def from_config(cls, config: dict, directory, map_location="cpu") -> "ActionCodec":
+        return cls(**config)
 
     def _offset(self, state: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         r = self.residual_dims
