@@ -10,7 +10,7 @@ unit ``lavaman_rl.data.executors`` runs locally or on Ray).
 Sources (``kind:task``) and what one seed gives:
 
 - ``tabletop:<task>`` / ``oopp:<packing task>``: an oracle episode, kept whatever its reward, and one
-  pair per completed sub-goal (``lavaman_rl.train.sim_pairs.sim_pairs_task``, what the pretraining
+  pair per completed sub-goal (``lavaman_rl.data.sim_pairs.sim_pairs_task``, what the pretraining
   recipe generates);
 - ``kitchen:<task>``: a scripted-expert demo (kept when it succeeds) with two camera views, and
   ``starts_per_demo`` (4) pairs per view (``recipes/bc_franka_kitchen.py``);
@@ -63,7 +63,7 @@ def measure(source: str, seeds: list[int], tmp: Path) -> dict:
     if kind in ("tabletop", "oopp"):
         from lavaman_rl.data.seeds import first_seed
         from lavaman_rl.data.seeded_demos import tabletop_env
-        from lavaman_rl.train.sim_pairs import sim_pairs_task
+        from lavaman_rl.data.sim_pairs import sim_pairs_task
 
         seeds = [first_seed("train") + s for s in seeds]
         make = partial(tabletop_env, task, "train", "seen")

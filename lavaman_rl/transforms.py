@@ -36,7 +36,7 @@ from torchrl.envs.transforms import ObservationTransform, Transform
 from lavaman_rl import keys
 from lavaman_rl.images import resize_uint8
 from lavaman_rl.modules import encoder_fusion
-from lavaman_rl.text import instructions_of
+from lavaman_rl.instructions import instructions_of
 
 __all__ = ["LavaManTransform", "POOLS", "ResizeImage", "pool_tokens"]
 

@@ -28,7 +28,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from lavaman_rl import keys
-from lavaman_rl.text import instructions_of
+from lavaman_rl.instructions import instructions_of
 
 DEFAULT_CLIP = "openai/clip-vit-base-patch32"
 

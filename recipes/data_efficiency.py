@@ -17,17 +17,15 @@ unseen-class task and its seen-class twin) share one fine-tuning run (``shared_t
 from __future__ import annotations
 
 import fnmatch
-import multiprocessing as mp
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
-from tqdm import tqdm
 
 from lavaman_rl.atomic import read_json
-from lavaman_rl.studies.data_efficiency import (Cell, aggregate, check_targets, merge, read_cell, run_cell,
-                                               shared_trainings, write_outputs)
+from lavaman_rl.data.executors import Executor, run_tasks
+from lavaman_rl.studies.data_efficiency import (Cell, aggregate, check_targets, merge, read_cell, run_group,
+                                               shared_trainings, training_groups, write_outputs)
 from lavaman_rl.train.configs import register_configs
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
@@ -73,30 +71,15 @@ def run(cfg: DictConfig) -> dict:
               model=OmegaConf.to_container(cfg.model), n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
               n_train_scenes=int(cfg.eval.n_train_scenes), mode=cfg.mode, threads=int(cfg.threads))
     lead = shared_trainings(cells, cells_of(cfg, restrict=False), out, demos_root) if cells else {}
-    bar = tqdm(total=len(cells), desc="cells", dynamic_ncols=True)
-    if int(cfg.workers) <= 1:
-        for c in cells:  # a leader runs before its followers (it is the first of them in run order)
-            run_cell(c, **kw, progress=True, leader=lead.get(c))
-            bar.update()
-            outputs(cfg, out)
-    else:
-        # a follower waits for its leader when the leader runs now, then goes first: it only evaluates
-        queue = [c for c in cells if lead.get(c) not in cells]
-        with ProcessPoolExecutor(int(cfg.workers), mp_context=mp.get_context("spawn")) as pool:
-            pending: dict = {}
-            while queue or pending:
-                while queue and len(pending) < int(cfg.workers):
-                    c = queue.pop(0)
-                    pending[pool.submit(run_cell, c, **kw, leader=lead.get(c))] = c
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    c = pending.pop(f)
-                    row = f.result()
-                    bar.update()
-                    bar.write(f"{c}: test {row['score']:.1f} {row['score_interval']}")
-                    outputs(cfg, out)
-                    queue[:0] = [g for g in cells if lead.get(g) == c]
-    bar.close()
+    groups = training_groups(cells, lead)
+
+    def landed(i: int, rows: list[dict]) -> None:
+        for (c, _), row in zip(groups[i], rows):
+            print(f"{c}: test {row['score']:.1f} {row['score_interval']}", flush=True)
+        outputs(cfg, out)
+
+    run_tasks(run_group, [(g, {**kw, "progress": int(cfg.workers) <= 1}) for g in groups],
+              Executor(workers=max(int(cfg.workers), 1)), desc="cell groups", on_result=landed)
     res = outputs(cfg, out)
     print((out / "table.md").read_text())
     print(f"results: {out / 'results.json'}  plot: {out / 'data_efficiency.png'}")

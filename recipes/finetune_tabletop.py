@@ -25,7 +25,7 @@ from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.evaluate.tables import markdown_tables
-from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
+from lavaman_rl.train.finetune_eval import finetune_and_evaluate
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.threads import set_threads
 

@@ -12,21 +12,18 @@ The study resumes from the records on any clone, and ``aggregate`` is byte-ident
 
 from __future__ import annotations
 
-import fnmatch
 import json
-import multiprocessing as mp
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
-from tqdm import tqdm
 
 from lavaman_rl.atomic import atomic_write_text
+from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import lift_study
-from lavaman_rl.studies.replicates import read_record, run_replicate
+from lavaman_rl.studies.replicates import read_record, run_group, select_cells, study_settings
 from lavaman_rl.train.configs import register_configs
 
 register_configs()
@@ -36,26 +33,14 @@ def study_cells(cfg: DictConfig, restrict: bool = True):
     cells = lift_study.cells(OmegaConf.to_container(cfg.backbones), list(cfg.tasks),
                              OmegaConf.to_container(cfg.demo_task), int(cfg.runs), int(cfg.n_demos),
                              int(cfg.steps), int(cfg.save_every))
-    if cfg.only and restrict:
-        cells = [c for c in cells if any(fnmatch.fnmatch(c.name, p) for p in cfg.only)]
-    return cells
-
-
-def run_group(group, **kw) -> list[dict]:
-    """Cells that share one fine-tuning, in order (the first trains, the others reuse it)."""
-    return [run_replicate(c, **kw) for c in group]
-
-
-def settings(cfg: DictConfig) -> dict:
-    """The fine-tuning and backbone settings every record must have been measured with."""
-    return {"train": OmegaConf.to_container(cfg.train), "model": OmegaConf.to_container(cfg.model)}
+    return select_cells(cells, cfg.only) if restrict else cells
 
 
 def aggregate(cfg: DictConfig) -> dict:
     records = Path(cfg.records)
     cells = study_cells(cfg, restrict=False)
-    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline, **settings(cfg))
-    res["status"] = {k: v for k, v in lift_study.status(cells, records, **settings(cfg)).items() if k != "rows"}
+    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline, **study_settings(cfg))
+    res["status"] = {k: v for k, v in lift_study.status(cells, records, **study_settings(cfg)).items() if k != "rows"}
     res["config"] = {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k]
                      for k in ("tasks", "backbones", "baseline", "runs", "n_demos", "steps", "save_every", "eval", "train")}
     write_json(res, records / "results.json")
@@ -66,7 +51,7 @@ def aggregate(cfg: DictConfig) -> dict:
 
 
 def print_status(cfg: DictConfig) -> None:
-    st = lift_study.status(study_cells(cfg, restrict=False), Path(cfg.records), **settings(cfg))
+    st = lift_study.status(study_cells(cfg, restrict=False), Path(cfg.records), **study_settings(cfg))
     print("\n".join(lift_study.status_lines(st, int(cfg.workers), "")))
 
 
@@ -76,7 +61,7 @@ def run(cfg: DictConfig) -> None:
     for name, init in cfg.backbones.items():  # every backbone checked before any cell trains
         if init is not None:
             check_backbone_source(init, f"backbones.{name}")
-    todo = [c for c in study_cells(cfg) if read_record(records, c, **settings(cfg)) is None]
+    todo = [c for c in study_cells(cfg) if read_record(records, c, **study_settings(cfg)) is None]
     if todo:
         from lavaman_rl.data.collect import collect_oracle_demos
 
@@ -86,21 +71,17 @@ def run(cfg: DictConfig) -> None:
     groups: dict[str, list] = {}
     for c in todo:
         groups.setdefault(c.training, []).append(c)
-    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), **settings(cfg),
+    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), **study_settings(cfg),
               n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
               mode=cfg.mode, threads=int(cfg.threads))
-    bar = tqdm(total=len(todo), desc="cells", dynamic_ncols=True)
-    with ProcessPoolExecutor(max(int(cfg.workers), 1), mp_context=mp.get_context("spawn")) as pool:
-        pending = {pool.submit(run_group, g, **kw): g for g in groups.values()}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                group = pending.pop(f)
-                for c, rec in zip(group, f.result()):
-                    bar.update()
-                    bar.write(f"{c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})")
-                aggregate(cfg)
-    bar.close()
+    tasks = [(g, kw) for g in groups.values()]
+
+    def landed(i: int, recs: list[dict]) -> None:
+        for c, rec in zip(tasks[i][0], recs):
+            print(f"{c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})", flush=True)
+        aggregate(cfg)
+
+    run_tasks(run_group, tasks, Executor(workers=max(int(cfg.workers), 1)), desc="cell groups", on_result=landed)
 
 
 @hydra.main(version_base=None, config_path="config", config_name="lift_study")

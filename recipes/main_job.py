@@ -34,11 +34,11 @@ from lavaman_rl.data.collect import collect_oracle_demos
 from lavaman_rl.data.executors import Executor
 from lavaman_rl.evaluate.tables import average_interval, lift, markdown_tables, plot_results, write_json, write_results
 from lavaman_rl.evaluate.tabletop import split_episode_scores
-from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
+from lavaman_rl.train.finetune_eval import finetune_and_evaluate
 from lavaman_rl.core.metrics_log import read_metrics
 from lavaman_rl.train.pretrain import pretrain
 from lavaman_rl.train.configs import register_configs
-from lavaman_rl.train.sim_pairs import generate_sim_pairs
+from lavaman_rl.data.sim_pairs import generate_sim_pairs
 from lavaman_rl.threads import set_threads
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)

@@ -26,7 +26,7 @@ from lavaman_rl.data.pairs import PairDataset
 from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.train.pretrain import PretrainConfig, init_distributed, pretrain
-from lavaman_rl.train.sim_pairs import generate_sim_pairs
+from lavaman_rl.data.sim_pairs import generate_sim_pairs
 
 register_configs()  # pretrain/base: the schema of the `pretrain` node
 

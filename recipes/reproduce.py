@@ -12,7 +12,6 @@ later clone on any machine continues from the records; ``aggregate`` is byte-ide
 
 from __future__ import annotations
 
-import fnmatch
 import json
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import lift_study, reproduce
+from lavaman_rl.studies.replicates import select_cells, study_settings
 from lavaman_rl.train.configs import register_configs
 
 register_configs()
@@ -31,21 +31,14 @@ register_configs()
 
 def table_cells(cfg: DictConfig, restrict: bool = True) -> list[reproduce.TableCell]:
     cells = reproduce.cells(str(cfg.table), OmegaConf.to_container(cfg.backbones), OmegaConf.to_container(cfg.budgets))
-    if cfg.only and restrict:
-        cells = [c for c in cells if any(fnmatch.fnmatch(c.name, p) for p in cfg.only)]
-    return cells
-
-
-def settings(cfg: DictConfig) -> dict:
-    """The fine-tuning and backbone settings every record must have been measured with."""
-    return {"train": OmegaConf.to_container(cfg.train), "model": OmegaConf.to_container(cfg.model)}
+    return select_cells(cells, cfg.only) if restrict else cells
 
 
 def aggregate(cfg: DictConfig) -> dict:
     out = Path(cfg.records) / f"table{cfg.table}"
     cells = table_cells(cfg, restrict=False)
-    res = reproduce.summarise(cells, cfg.records, cfg.baseline, **settings(cfg))
-    st = reproduce.status(cells, cfg.records, **settings(cfg))
+    res = reproduce.summarise(cells, cfg.records, cfg.baseline, **study_settings(cfg))
+    st = reproduce.status(cells, cfg.records, **study_settings(cfg))
     res["status"] = {k: v for k, v in st.items() if k != "rows"}
     res["config"] = {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k]
                      for k in ("table", "backbones", "baseline", "budgets", "eval", "train", "model", "mode")}
@@ -58,7 +51,7 @@ def aggregate(cfg: DictConfig) -> dict:
 
 
 def print_status(cfg: DictConfig) -> None:
-    st = reproduce.status(table_cells(cfg, restrict=False), cfg.records, **settings(cfg))
+    st = reproduce.status(table_cells(cfg, restrict=False), cfg.records, **study_settings(cfg))
     print("\n".join(lift_study.status_lines(st, int(cfg.workers), f"table {cfg.table} ")))
 
 
@@ -68,14 +61,14 @@ def run(cfg: DictConfig) -> None:
     for name, init in cfg.backbones.items():  # every backbone checked before any cell trains
         if init is not None:
             check_backbone_source(init, f"backbones.{name}")
-    todo = [c for c in table_cells(cfg) if reproduce.read_record(cfg.records, c, **settings(cfg)) is None]
+    todo = [c for c in table_cells(cfg) if reproduce.read_record(cfg.records, c, **study_settings(cfg)) is None]
     if todo:
         from lavaman_rl.data.collect import collect_oracle_demos
 
         need = max(c.first_episode + c.n_demos for c in todo)
         for task in reproduce.target(cfg.table).train_tasks:
             collect_oracle_demos(task, "train", need, demos_root / task, mode=cfg.mode)
-    kwargs = dict(records=str(cfg.records), work=str(work), demos_root=str(demos_root), **settings(cfg),
+    kwargs = dict(records=str(cfg.records), work=str(work), demos_root=str(demos_root), **study_settings(cfg),
                   n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test), mode=cfg.mode, threads=int(cfg.threads))
 
     def landed(i: int, rec: dict) -> None:

@@ -48,7 +48,7 @@ from pathlib import Path
 import torch
 from lavaman_rl.data.demos import DemoStore, episode_instructions
 from lavaman_rl.data.lerobot_export import export_lerobot
-from lavaman_rl.text import plain_texts
+from lavaman_rl.instructions import plain_texts
 
 store_dir, work = sys.argv[1], Path(sys.argv[2])
 if not store_dir:
@@ -163,7 +163,7 @@ import numpy as np
 from lavaman_rl import keys
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.lerobot_export import import_lerobot_store
-from lavaman_rl.text import plain_texts
+from lavaman_rl.instructions import plain_texts
 
 work = Path(sys.argv[1])
 for kind in json.loads((work / "written.json").read_text()):

@@ -8,7 +8,7 @@
   ``lavaman_rl.evaluate.tabletop.run_episode`` through ``TabletopRecorder``. The head is untrained, so
   its pick and place maps show the layout, not a skill; the predicted goal image is the shipped
   backbone's.
-* ``OUT/pretext/pretext.rrd``: the pretext evaluation (``lavaman_rl.core.pretext_metrics.evaluate_pretext``)
+* ``OUT/pretext/pretext.rrd``: the pretext evaluation (``lavaman_rl.evaluate.pretext_metrics.evaluate_pretext``)
   of the shipped weights on the sub-goal pairs of ``--demos`` oracle put-block-in-bowl test episodes.
 
 Both take a couple of minutes on 2 CPU cores; existing demonstrations under ``OUT/demos`` are reused.
@@ -49,7 +49,7 @@ def pretext_recording(out: Path, demos: int) -> Path:
     from lavaman_rl.data.collect import collect_oracle_demos
     from lavaman_rl.data.importers import pairs_from_demos
     from lavaman_rl.data.pairs import PairDataset, PairWriter
-    from lavaman_rl.core.pretext_metrics import evaluate_pretext
+    from lavaman_rl.evaluate.pretext_metrics import evaluate_pretext
     from lavaman_rl.modules import load_lavaman
 
     store = collect_oracle_demos("put-block-in-bowl", "test", demos, out / "demos")

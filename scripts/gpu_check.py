@@ -33,7 +33,7 @@ def timed(fn) -> float:
 
 def pretraining(root: Path, device: str, steps: int) -> dict:
     from lavaman_rl.train.pretrain import PretrainConfig, pretrain
-    from lavaman_rl.train.sim_pairs import generate_sim_pairs
+    from lavaman_rl.data.sim_pairs import generate_sim_pairs
 
     generate_sim_pairs(root / "pairs", root / "pair_demos", {"put-block-in-bowl": 12})  # ~18 pairs
     cfg = PretrainConfig(preset="tiny", image_size=(160, 80), steps=steps, batch_size=8, warmup_steps=1,

@@ -43,7 +43,7 @@ def scenes(task: str, split: str, n: int) -> list:
 def instructions(obs: list) -> list[str]:
     """The instruction of every scene, as plain text."""
     from lavaman_rl import keys
-    from lavaman_rl.text import plain_text
+    from lavaman_rl.instructions import plain_text
 
     return [plain_text(td.get(keys.INSTRUCTION)) for td in obs]
 

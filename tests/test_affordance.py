@@ -165,7 +165,7 @@ def test_bootstrap_interval_covers_the_mean_and_separates_good_from_bad():
 
 def test_finetune_then_evaluate_one_episode(tmp_path):
     from lavaman_rl.data.collect import collect_oracle_demos
-    from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
+    from lavaman_rl.train.finetune_eval import finetune_and_evaluate
     from lavaman_rl.modules import make_lavaman, save_lavaman
     from lavaman_rl.core.checkpoint import list_checkpoints
     from lavaman_rl.core.metrics_log import read_metrics

@@ -162,6 +162,18 @@ def test_cells_with_the_same_demonstrations_share_one_fine_tuning(tmp_path):
     assert shared_trainings([inter], grid, out, demos) == {}
 
 
+def test_training_groups_put_each_follower_after_its_leader():
+    from lavaman_rl.studies.data_efficiency import training_groups
+
+    a, b, c, d = (Cell(2, "scratch", t, None, 4, 2) for t in ("t0", "t1", "t2", "t3"))
+    outside = Cell(2, "pretrained", "t0", "tiny-tabletop", 4, 2)  # a leader that finished in an earlier run
+    e = Cell(2, "pretrained", "t1", "tiny-tabletop", 4, 2)
+    groups = training_groups([b, a, c, e, d], {b: a, d: a, e: outside})
+    assert groups == [[(a, None), (b, a), (d, a)], [(c, None)], [(e, outside)]]
+    flat = [cell for g in groups for cell, _ in g]
+    assert len(flat) == 5 and set(flat) == {a, b, c, d, e}  # every cell exactly once
+
+
 def _recipe(overrides: list[str]):
     """recipes/data_efficiency.py as a module, and its config composed with ``overrides``."""
     import importlib.util

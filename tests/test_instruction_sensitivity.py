@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDict
 
 from lavaman_rl import keys
-from lavaman_rl.text import plain_text
+from lavaman_rl.instructions import plain_text
 
 _spec = importlib.util.spec_from_file_location(
     "instruction_sensitivity", Path(__file__).parents[1] / "scripts" / "instruction_sensitivity.py")

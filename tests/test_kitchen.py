@@ -17,7 +17,7 @@ from torchrl.envs.utils import check_env_specs
 
 from lavaman_rl import keys
 from lavaman_rl.envs.kitchen import TASKS, KitchenEnv, image_key
-from lavaman_rl.text import plain_texts
+from lavaman_rl.instructions import plain_texts
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]

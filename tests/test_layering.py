@@ -18,12 +18,13 @@ SOURCES = {"lavaman_rl": ROOT / "lavaman_rl", "lavaman_rl.modules": ROOT / "modu
 # lower layers first; a unit may import its own package and any unit of a lower layer
 LAYERS = [
     ["keys"],
-    ["atomic", "images", "text", "threads", "workspace"],
+    ["atomic", "images", "instructions", "threads", "workspace"],
+    ["core"],
     ["modules", "envs"],
     ["transforms"],
     ["data", "viz"],
-    ["core"],
-    ["train", "evaluate"],
+    ["evaluate"],
+    ["train"],
     ["studies", "deploy"],
 ]
 LAYER_OF = {unit: i for i, units in enumerate(LAYERS) for unit in units}
@@ -106,22 +107,22 @@ def test_every_import_goes_down_the_layers():
 
 
 def test_the_checker_sees_function_level_and_relative_imports(tmp_path, monkeypatch):
-    """A function-level ``train → evaluate`` import and a relative one are both caught."""
+    """A function-level ``evaluate → train`` import (evaluate is the lower layer) and a relative one are both caught."""
     pkg = tmp_path / "lavaman_rl"
     (pkg / "train").mkdir(parents=True)
     (pkg / "evaluate").mkdir()
     for p in (pkg / "__init__.py", pkg / "train" / "__init__.py", pkg / "evaluate" / "__init__.py",
-              pkg / "evaluate" / "scores.py"):
+              pkg / "train" / "steps.py"):
         p.write_text("")
-    (pkg / "train" / "loop.py").write_text("def f():\n    from lavaman_rl.evaluate import scores\n")
-    (pkg / "train" / "rel.py").write_text("from ..evaluate.scores import x\n")
+    (pkg / "evaluate" / "loop.py").write_text("def f():\n    from lavaman_rl.train import steps\n")
+    (pkg / "evaluate" / "rel.py").write_text("from ..train.steps import x\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     monkeypatch.setattr(sys.modules[__name__], "SOURCES", {"lavaman_rl": pkg})
     monkeypatch.setattr(sys.modules[__name__], "MODULES", _modules())
     bad = violations()
-    assert any("lavaman_rl/train/loop.py:2 imports lavaman_rl.evaluate" in b for b in bad), bad
-    assert any("lavaman_rl/train/rel.py:1 imports lavaman_rl.evaluate.scores" in b for b in bad), bad
-    assert not any("evaluate/scores.py" in b for b in bad), bad
+    assert any("lavaman_rl/evaluate/loop.py:2 imports lavaman_rl.train" in b for b in bad), bad
+    assert any("lavaman_rl/evaluate/rel.py:1 imports lavaman_rl.train.steps" in b for b in bad), bad
+    assert not any("train/steps.py" in b for b in bad), bad
 
 
 def _cycles() -> list[list[str]]:
@@ -164,7 +165,7 @@ def test_no_import_cycles():
 
 
 @pytest.mark.parametrize("module", ["lavaman_rl.train.affordance", "lavaman_rl.train.pretrain",
-                                    "lavaman_rl.modules.heads.affordance_policy", "lavaman_rl.core.pretext_metrics"])
+                                    "lavaman_rl.modules.heads.affordance_policy", "lavaman_rl.evaluate.pretext_metrics"])
 def test_training_and_policy_code_load_no_simulator(module):
     """Neither the project's envs (PyBullet tabletop, OOPP object library, ManiSkill) nor their engines.
     (``import torchrl`` itself imports mujoco when it is installed, for TorchRL's own mujoco envs.)"""

@@ -19,7 +19,7 @@ from lavaman_rl.data.demos import DemoStore, episode_instructions
 from lavaman_rl.data.importers import import_lerobot
 from lavaman_rl.data.lerobot_export import export_lerobot, import_lerobot_store
 from lavaman_rl.data.pairs import PairDataset, PairWriter
-from lavaman_rl.text import plain_texts
+from lavaman_rl.instructions import plain_texts
 
 
 # -- stores of each domain's layout -----------------------------------------------------------

@@ -124,3 +124,29 @@ def test_cells_train_on_disjoint_demonstrations_and_write_their_record(tmp_path)
     shutil.rmtree(tmp_path / "work")  # the record alone answers from now on
     again = run_replicate(Replicate("scratch", None, "put-block-in-bowl", "put-block-in-bowl", 0, 1, 2, 1), **kw)
     assert again == recs[0]
+
+
+@pytest.mark.slow
+def test_recipe_runs_cell_groups_in_a_pool_and_resumes(tmp_path):
+    """recipes/lift_study.py's run on two backbone columns (two groups, two workers, tiny budgets):
+    a record per cell, then a rerun that trains nothing."""
+    import importlib.util
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    recipes = Path(__file__).resolve().parents[1] / "recipes"
+    spec = importlib.util.spec_from_file_location("lift_study_recipe", recipes / "lift_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with initialize_config_dir(config_dir=str(recipes / "config"), version_base=None):
+        cfg = compose("lift_study", overrides=[
+            f"records={tmp_path / 'records'}", f"work={tmp_path / 'work'}", "tasks=[put-block-in-bowl]",
+            "backbones.shipped=null", "~backbones.no_language", "runs=1", "n_demos=1", "steps=2", "save_every=1",
+            "eval.n_val=1", "eval.n_test=1", "workers=2", "train.batch_size=2", "train.augment=false", "train.amp=fp32"])
+    mod.run(cfg)
+    paths = sorted((tmp_path / "records").rglob("run0.json"))
+    assert [p.parent.parent.name for p in paths] == ["scratch", "shipped"]
+    mtimes = [p.stat().st_mtime_ns for p in paths]
+    mod.run(cfg)
+    assert [p.stat().st_mtime_ns for p in paths] == mtimes

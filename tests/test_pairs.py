@@ -16,7 +16,7 @@ from lavaman_rl.data.pairs import (
     remove_partial_shards,
     resize_uint8,
 )
-from lavaman_rl.text import instructions_of
+from lavaman_rl.instructions import instructions_of
 
 
 def _img(h, w, seed):

@@ -11,8 +11,8 @@ from tensordict import TensorDict
 
 from lavaman_rl import keys
 from lavaman_rl.data.pairs import PairDataset, PairWriter
-from lavaman_rl.text import instructions_of
-from lavaman_rl.core import pretext_metrics as pretext
+from lavaman_rl.instructions import instructions_of
+from lavaman_rl.evaluate import pretext_metrics as pretext
 from lavaman_rl.modules import GoalImageHead, changed_patches, normalize, patchify
 from lavaman_rl.modules.masking import GoalMasker
 
@@ -143,7 +143,7 @@ def test_shipped_weights_load_by_name_and_imagine(tmp_path, name):
 
     from lavaman_rl.modules import load_lavaman
     from lavaman_rl.modules.zoo import shipped_dir
-    from lavaman_rl.train.sim_pairs import generate_sim_pairs
+    from lavaman_rl.data.sim_pairs import generate_sim_pairs
 
     model = load_lavaman(name).eval()
     stored = load_file(str(shipped_dir(name) / "model.safetensors"))

@@ -11,7 +11,7 @@ import torch.multiprocessing as mp
 from safetensors.torch import load_file
 
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.core.pretext_metrics import shuffled_instructions
+from lavaman_rl.evaluate.pretext_metrics import shuffled_instructions
 from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.evaluate import pretext
 from lavaman_rl.train.pretrain import PretrainConfig, no_decay, param_groups, pretrain
@@ -158,7 +158,7 @@ def test_ddp_two_processes(pairs, tmp_path):
 
 def test_sim_pairs_resumable(tmp_path):
     from lavaman_rl.data.pairs import PairDataset
-    from lavaman_rl.train.sim_pairs import generate_sim_pairs
+    from lavaman_rl.data.sim_pairs import generate_sim_pairs
 
     rep = generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 2})
     n = rep["put-block-in-bowl"]["new_pairs"]

@@ -168,7 +168,7 @@ def test_ray_demos_equal_local_and_rerun_adds_nothing(ray_local, reference, tmp_
 @pytest.mark.slow
 def test_ray_pairs_equal_local_and_rerun_adds_nothing(ray_local, tmp_path):
     """Tabletop and OOPP pretraining pairs on Ray (one seed per task) equal one local process."""
-    from lavaman_rl.train.sim_pairs import generate_sim_pairs
+    from lavaman_rl.data.sim_pairs import generate_sim_pairs
 
     episodes = {TASK: 3, "packing-seen-objects-seq": 1}
     local = generate_sim_pairs(tmp_path / "l" / "pairs", tmp_path / "l" / "demos", episodes,

@@ -19,10 +19,10 @@ import rerun.blueprint as rrb  # noqa: E402
 
 from lavaman_rl import keys  # noqa: E402
 from lavaman_rl.data.pairs import PairDataset, PairWriter, collate_pairs  # noqa: E402
-from lavaman_rl.text import instructions_of  # noqa: E402
+from lavaman_rl.instructions import instructions_of  # noqa: E402
 from lavaman_rl.modules import GoalImageHead, normalize, patchify  # noqa: E402
 from lavaman_rl.modules.masking import GoalMasker  # noqa: E402
-from lavaman_rl.text import plain_text, plain_texts  # noqa: E402
+from lavaman_rl.instructions import plain_text, plain_texts  # noqa: E402
 from lavaman_rl.viz import blueprints  # noqa: E402
 from lavaman_rl.viz.rerun_log import RerunLog, entities  # noqa: E402
 
@@ -199,7 +199,7 @@ def pairs(tmp_path_factory):
 
 
 def test_pretext_recording_has_scalar_metrics_beside_baselines(pairs, tmp_path):
-    from lavaman_rl.core.pretext_metrics import PREDICTIONS, evaluate_pretext
+    from lavaman_rl.evaluate.pretext_metrics import PREDICTIONS, evaluate_pretext
 
     res = evaluate_pretext(CopyModel(), pairs, tmp_path, batch_size=2, seed=0, grid_rows=3)
     path = tmp_path / "pretext.rrd"
@@ -216,7 +216,7 @@ def test_pretext_recording_has_scalar_metrics_beside_baselines(pairs, tmp_path):
 
 
 def test_pretraining_log_layout_and_plain_instructions(pairs, tmp_path):
-    from lavaman_rl.core.pretext_metrics import PREDICTIONS, log_metrics
+    from lavaman_rl.evaluate.pretext_metrics import PREDICTIONS, log_metrics
     from lavaman_rl.train.pretrain import _log_images
 
     model, batch = CopyModel(), collate_pairs([pairs[i] for i in range(2)])

@@ -56,7 +56,7 @@ def test_every_consumer_of_every_task_stays_in_its_range(task):
 
 
 def test_pair_generator_refuses_evaluation_seeds_naming_seed_and_split(tmp_path):
-    from lavaman_rl.train.sim_pairs import generate_sim_pairs
+    from lavaman_rl.data.sim_pairs import generate_sim_pairs
 
     for task, seed, split in (("put-block-in-bowl", 1, "val"), ("packing-objects-seq", 10001, "test"),
                               ("packing-objects-inter-seq", 0, "train")):

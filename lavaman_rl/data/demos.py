@@ -26,7 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
-from lavaman_rl.text import plain_texts
+from lavaman_rl.instructions import plain_texts
 
 __all__ = ["DemoStore", "episode_instructions"]
 

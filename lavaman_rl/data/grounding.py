@@ -151,7 +151,7 @@ def generate_synthetic(root: str | os.PathLike, split: str, n_scenes: int, seed0
                        library: str | None = None) -> Path:
     """Renders ``n_scenes`` simulated cluttered scenes (clutter levels in turn, seeds ``seed0 + i``)
     and writes them in the OCID-Ref layout under ``root``. Skips the work when the split exists."""
-    from multiprocessing import get_context
+    from lavaman_rl.data.executors import Executor, run_tasks
 
     out = Path(root) / EXPRESSIONS.format(split=split)
     if out.is_file():
@@ -162,13 +162,14 @@ def generate_synthetic(root: str | os.PathLike, split: str, n_scenes: int, seed0
     lib_path = str(load_library(library).root / "manifest.json")  # build the library once, before workers
     jobs = [(lib_path, seed0 + i, CLUTTER_LEVELS[i % 3], object_split, per_scene) for i in range(n_scenes)]
     examples, images = [], {}
-    with get_context("spawn").Pool(max(1, workers)) as pool:
-        for scene, exprs in tqdm(pool.imap(_scene_job, jobs), total=len(jobs), desc=f"grounding scenes ({split})"):
-            rel = f"synthetic/{split}/seq{scene.seed:05d}/rgb/result_{scene.take_id:02d}.png"
-            images[rel] = scene.image
-            for sentence, obj in exprs:
-                examples.append({"scene_path": rel, "sentence": sentence, "bbox": list(obj.box), "take_id": scene.take_id,
-                                 "class": obj.inst.cls, "instance": obj.inst.instance_id, "clutter": scene.clutter})
+    scenes = run_tasks(_scene_job, [(job,) for job in jobs], Executor(workers=max(1, workers)),
+                       desc=f"grounding scenes ({split})")
+    for scene, exprs in scenes:
+        rel = f"synthetic/{split}/seq{scene.seed:05d}/rgb/result_{scene.take_id:02d}.png"
+        images[rel] = scene.image
+        for sentence, obj in exprs:
+            examples.append({"scene_path": rel, "sentence": sentence, "bbox": list(obj.box), "take_id": scene.take_id,
+                             "class": obj.inst.cls, "instance": obj.inst.instance_id, "clutter": scene.clutter})
     return write_ocidref(root, split, examples, images)
 
 

@@ -60,7 +60,7 @@ from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
 from lavaman_rl.data.demos import DemoStore, episode_instructions
 from lavaman_rl.data.importers import _decode_image_cell, _read_video_frames
-from lavaman_rl.text import plain_texts
+from lavaman_rl.instructions import plain_texts
 
 __all__ = ["export_lerobot", "import_lerobot_store", "CODEBASE_VERSION"]
 

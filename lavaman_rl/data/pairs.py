@@ -43,7 +43,7 @@ from torch.utils.data import Dataset, Sampler
 from lavaman_rl import keys
 from lavaman_rl.atomic import read_json
 from lavaman_rl.images import resize_uint8
-from lavaman_rl.text import instructions_of, plain_texts
+from lavaman_rl.instructions import instructions_of, plain_texts
 
 SOURCE = "source"
 HAS_PICK = "has_pick"

@@ -29,7 +29,7 @@ import torch
 from lavaman_rl import keys
 from lavaman_rl.data.seeds import SUCCESS_THRESHOLD
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.text import instructions_of
+from lavaman_rl.instructions import instructions_of
 
 __all__ = ["store_seeds", "cached_env", "close_cached_env", "tabletop_env", "oracle_rollout", "tabletop_episode", "oopp_episode",
            "subgoal_pairs", "maniskill_env", "maniskill_episode", "tabletop_demo_task", "oopp_demo_task",

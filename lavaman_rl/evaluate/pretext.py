@@ -1,7 +1,7 @@
 """Pretext-task evaluation of a trained model on held-out pairs, from the command line.
 
 The metrics (model against copy-start, shuffled and empty instruction; changed-patch MSE, change
-localisation) are :func:`lavaman_rl.core.pretext_metrics.evaluate_pretext`'s; this module resolves the model and the
+localisation) are :func:`lavaman_rl.evaluate.pretext_metrics.evaluate_pretext`'s; this module resolves the model and the
 pairs and writes ``results.json``, ``grid.png`` and ``pretext.rrd``.
 
 CLI::
@@ -26,7 +26,7 @@ from pathlib import Path
 from lavaman_rl.core.checkpoint import latest_checkpoint
 from lavaman_rl.core.device import resolve_device
 from lavaman_rl.core.precision import autocast_dtype
-from lavaman_rl.core.pretext_metrics import evaluate_pretext, summary_table
+from lavaman_rl.evaluate.pretext_metrics import evaluate_pretext, summary_table
 from lavaman_rl.data.pairs import PairDataset
 from lavaman_rl.modules import CHANGE_THRESHOLD, load_lavaman
 from lavaman_rl.modules.zoo import SHIPPED, shipped_dir

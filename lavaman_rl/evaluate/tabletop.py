@@ -25,7 +25,7 @@ from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.workspace import pixels_to_xyz
 from lavaman_rl.evaluate.tables import bootstrap_interval, summarise, write_json
-from lavaman_rl.text import plain_text
+from lavaman_rl.instructions import plain_text
 
 MAX_UNBUILDABLE = 20  # seeds beyond 2 n tried before an evaluation gives up
 

@@ -1,3 +1,3 @@
-"""Studies that train and then evaluate: one fine-tuned method end to end (``finetune_eval``), the
-data-efficiency grid (``data_efficiency``) and the Fig. 6 ablations (``ablations``). The layer above
-``train`` and ``evaluate``, which never import each other."""
+"""Studies: many trainings and evaluations laid out as cells with committed records (the replicated
+lift study ``lift_study`` / ``replicates``, the paper's tables ``reproduce``), the data-efficiency grid
+(``data_efficiency``) and the Fig. 6 ablations (``ablations``). The top layer, above ``train``."""

@@ -2,7 +2,7 @@
 
 Every variant is the pretraining recipe's configuration (``recipes/pretrain_goal_image.py``, the
 *base*) with one switch changed, pretrained on the same pairs, scored on the same held-out pairs with
-the pretext metrics (:mod:`lavaman_rl.core.pretext_metrics`) and fine-tuned on the same demonstrations
+the pretext metrics (:mod:`lavaman_rl.evaluate.pretext_metrics`) and fine-tuned on the same demonstrations
 with the same steps and seed (:func:`lavaman_rl.studies.data_efficiency.run_cell`).
 
 Axes (one panel each in the plot, one table each in ``table.md``):
@@ -17,7 +17,7 @@ Axes (one panel each in the plot, one table each in ``table.md``):
 
 Scores per variant:
 
-- pretext: :func:`~lavaman_rl.core.pretext_metrics.evaluate_pretext` of the variant's model on the
+- pretext: :func:`~lavaman_rl.evaluate.pretext_metrics.evaluate_pretext` of the variant's model on the
   held-out pairs with the goal hidden at one common ratio for every variant (``PretextSpec.mask_ratio``)
   and the start image whole, as the model sees it when fine-tuned (a variant's own training masks
   would make the mask-ratio variants incomparable). The ranking metric is
@@ -64,7 +64,7 @@ __all__ = [
 ]
 
 BASE = "base"
-OOPP_SOURCE = "oopp"  # pair source of the OOPP simulator tasks (lavaman_rl.train.sim_pairs.source_name)
+OOPP_SOURCE = "oopp"  # pair source of the OOPP simulator tasks (lavaman_rl.data.sim_pairs.source_name)
 AXES = {
     "strategy": "Effect of the pre-training strategy (paper Fig. 6a)",
     "mask_ratio": "Effect of the masking ratio (paper Fig. 6b)",
@@ -301,7 +301,7 @@ def _pretext_stage(pcfg, study: Study, model_dir: Path, out_dir: Path) -> dict:
     start image whole; reuses ``out_dir/results.json`` written with the same settings."""
     import torch
 
-    from lavaman_rl.core.pretext_metrics import evaluate_pretext
+    from lavaman_rl.evaluate.pretext_metrics import evaluate_pretext
     from lavaman_rl.modules import load_lavaman
 
     spec = study.pretext

@@ -36,7 +36,7 @@ from lavaman_rl.evaluate.tables import average_interval, bootstrap_interval, for
 from lavaman_rl.evaluate.tabletop import split_episode_scores
 from lavaman_rl.threads import set_threads
 
-__all__ = ["Cell", "cell_dir", "shared_trainings", "run_cell", "read_cell", "aggregate", "merge", "check_targets", "markdown", "plot"]
+__all__ = ["Cell", "cell_dir", "shared_trainings", "training_groups", "run_group", "run_cell", "read_cell", "aggregate", "merge", "check_targets", "markdown", "plot"]
 
 BASELINE = "scratch"  # the backbone every lift is measured against
 
@@ -132,7 +132,7 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
     ``leader``: a cell that finished the same fine-tuning (``shared_trainings``); its checkpoints are
     copied instead of training. Returns ``read_cell``."""
     from lavaman_rl.evaluate.tabletop import evaluate_checkpoint
-    from lavaman_rl.studies.finetune_eval import finetune_and_evaluate
+    from lavaman_rl.train.finetune_eval import finetune_and_evaluate
     from lavaman_rl.train.affordance import FinetuneConfig
 
     set_threads(int(threads))
@@ -167,6 +167,22 @@ def run_cell(cell: Cell, root: str, demos_root: str, train: dict, model: dict, n
         ts["checkpoint"], ts["seeds"] = res["checkpoint"], seeds
         write_json(ts, path)
     return read_cell(root, cell.n_demos, cell.backbone, cell.task)
+
+
+def training_groups(cells: list[Cell], lead: dict[Cell, Cell]) -> list[list[tuple[Cell, Cell | None]]]:
+    """``cells`` as groups that share one fine-tuning, each ``[(cell, leader), ...]`` in run order: a cell
+    that trains (or whose leader finished before, outside ``cells``) first, then the cells that copy
+    its checkpoints (``lead``, from :func:`shared_trainings`). One group is one pool task."""
+    groups = []
+    for c in cells:
+        if lead.get(c) not in cells:
+            groups.append([(c, lead.get(c))] + [(g, c) for g in cells if lead.get(g) == c])
+    return groups
+
+
+def run_group(group: list[tuple[Cell, Cell | None]], kwargs: dict) -> list[dict]:
+    """``run_cell(cell, leader=leader, **kwargs)`` for every ``(cell, leader)`` of a group, in order."""
+    return [run_cell(c, **kwargs, leader=leader) for c, leader in group]
 
 
 def read_cell(root: str | os.PathLike, n_demos: int, backbone: str, task: str) -> dict | None:

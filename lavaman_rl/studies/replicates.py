@@ -18,6 +18,7 @@ from the records alone.
 
 from __future__ import annotations
 
+import fnmatch
 import functools
 import json
 import os
@@ -34,7 +35,7 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.threads import set_threads
 
-__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "run_replicate", "scores", "paired_runs"]
+__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "run_replicate", "run_group", "select_cells", "study_settings", "scores", "paired_runs"]
 
 RECORD_VERSION = 1
 
@@ -221,6 +222,27 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
     }
     write_json(rec, record_path(records, cell))
     return rec
+
+
+def select_cells(cells: list, patterns) -> list:
+    """The cells whose ``name`` matches one of the ``fnmatch`` ``patterns`` (all of them when None or empty)."""
+    if not patterns:
+        return list(cells)
+    return [c for c in cells if any(fnmatch.fnmatch(c.name, p) for p in patterns)]
+
+
+def study_settings(cfg) -> dict:
+    """``{"train", "model"}`` of a study's Hydra config: the fine-tuning and backbone settings every
+    record must have been measured with (``read_record``'s check)."""
+    from omegaconf import OmegaConf
+
+    return {"train": OmegaConf.to_container(cfg.train), "model": OmegaConf.to_container(cfg.model)}
+
+
+def run_group(group: list[Replicate], kwargs: dict) -> list[dict]:
+    """``run_replicate(cell, **kwargs)`` for cells that share one fine-tuning, in order (the first trains,
+    the others reuse its checkpoints): one task of a process pool (``lavaman_rl.data.executors.run_tasks``)."""
+    return [run_replicate(c, **kwargs) for c in group]
 
 
 def scores(recs: dict[tuple[str, int], dict], tasks: list[str], runs: list[int]) -> np.ndarray:

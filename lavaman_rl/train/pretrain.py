@@ -15,7 +15,7 @@ from the start image and the instruction, on a :class:`~lavaman_rl.data.pairs.Pa
   ``loss/heldout``, ``lr``, ``heldout/changed_mse/{model,copy_start}``, for a few held-out pairs
   ``pairs/<i>/{start, goal_masked, goal_pred, goal_true, change_pred, instruction}``, and at the last
   step the final pretext evaluation's metrics as scalars ``pretext/{mse,changed_mse,loc}/<prediction>``
-  (:func:`lavaman_rl.core.pretext_metrics.log_metrics`).
+  (:func:`lavaman_rl.evaluate.pretext_metrics.log_metrics`).
 
 Run directory::
 
@@ -44,10 +44,10 @@ from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.core.metrics_log import MetricsLog, read_metrics
 from lavaman_rl.core.device import resolve_device
 from lavaman_rl.core.precision import autocast_dtype
-from lavaman_rl.core.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
+from lavaman_rl.evaluate.pretext_metrics import evaluate_pretext, iterate_batches, log_metrics, patch_errors, predicted_change
 from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, make_batch, resized_copy
-from lavaman_rl.text import instructions_of
+from lavaman_rl.instructions import instructions_of
 from lavaman_rl.modules import changed_patches, make_lavaman, sample_mask, save_lavaman
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 from lavaman_rl.core.checkpoint import (

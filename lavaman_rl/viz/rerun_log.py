@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lavaman_rl.text import plain_text
+from lavaman_rl.instructions import plain_text
 
 STEP = "step"
 
@@ -92,7 +92,7 @@ class RerunLog:
         self.rec.log(entity, im.compress(jpeg_quality=self.jpeg_quality) if jpeg else im)
 
     def text(self, entity: str, text) -> None:
-        """``text``: a string or a TensorDict's text value (:func:`lavaman_rl.text.plain_text`)."""
+        """``text``: a string or a TensorDict's text value (:func:`lavaman_rl.instructions.plain_text`)."""
         self.rec.log(entity, self._rr.TextDocument(plain_text(text)))
 
     def close(self) -> None:

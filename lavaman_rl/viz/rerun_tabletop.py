@@ -23,7 +23,7 @@ import os
 import numpy as np
 import torch
 
-from lavaman_rl.text import plain_text
+from lavaman_rl.instructions import plain_text
 from lavaman_rl.viz.rerun_log import RerunLog, hwc_uint8
 
 __all__ = ["TabletopRecorder", "heatmap_overlay"]
@@ -62,7 +62,7 @@ class TabletopRecorder:
         self.rec.set_time(TRIAL, sequence=max(self.episode, 0))
 
     def start_episode(self, method: str, task: str, seed: int, instruction) -> None:
-        """``instruction``: a string or a TensorDict's instruction value (see :mod:`lavaman_rl.text`)."""
+        """``instruction``: a string or a TensorDict's instruction value (see :mod:`lavaman_rl.instructions`)."""
         from lavaman_rl.viz import blueprints
 
         rr = self.rr

@@ -28,7 +28,7 @@ from lavaman_rl.data.importers import pairs_from_demos
 from lavaman_rl.data.pairs import PairWriter, shard_origins
 from lavaman_rl.data.seeds import check_seeds, seed_spans
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.text import instructions_of
+from lavaman_rl.instructions import instructions_of
 from lavaman_rl.data.seeded_demos import close_cached_env, oracle_rollout, store_seeds, tabletop_env
 
 

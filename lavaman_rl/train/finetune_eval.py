@@ -2,8 +2,8 @@
 evaluate it once on test seeds (CLIPort's protocol; ``recipes/finetune_tabletop.py``, the main job and
 the data-efficiency study run it).
 
-Trains with :mod:`lavaman_rl.train.affordance` and evaluates with :mod:`lavaman_rl.evaluate.tabletop`;
-the layer above both.
+Trains with :mod:`lavaman_rl.train.affordance` and evaluates with :mod:`lavaman_rl.evaluate.tabletop`
+(``evaluate`` is the layer below ``train``).
 """
 
 from __future__ import annotations
