@@ -57,6 +57,7 @@ from tqdm import tqdm
 from lavaman_rl import keys
 from lavaman_rl.atomic import save_figure
 from lavaman_rl.data.demos import DemoStore
+from lavaman_rl.data.collect import collect_maniskill_demos
 from lavaman_rl.envs.maniskill import TASKS, ManiSkillEnv
 from lavaman_rl.evaluate.kitchen import log_rollout
 from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summarise_tasks
@@ -80,43 +81,6 @@ TITLES = {"PickCube-v1": "PickCube", "StackCube-v1": "StackCube", "PushCube-v1":
 
 
 # -- 1. demonstrations ------------------------------------------------------------------------------
-def plan_demos(task: str, root: Path, n: int, seed0: int, max_tries: int, image_size) -> dict:
-    """Motion-planned demos of ``task`` into ``root/episodes`` until ``n`` are stored (scenes
-    ``seed0 ...``, at most ``max_tries``; scenes listed in ``root/attempts.jsonl`` are not planned
-    again). Returns ``{"saved", "tried", "failures": {status: count}, "seconds"}``."""
-    store = DemoStore(root / "episodes")
-    log = root / "attempts.jsonl"
-    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
-    tried = {r["seed"]: r for r in rows}
-    stored = store.seeds()
-    t0, env = time.time(), None
-    bar = tqdm(total=n, initial=min(len(store), n), desc=f"{task} demos", leave=False)
-    try:
-        for seed in range(seed0, seed0 + max_tries):
-            if len(store) >= n:
-                break
-            if seed in tried or seed in stored:
-                continue
-            env = env or ManiSkillEnv(task, pixels=True, image_size=tuple(image_size), control_mode="pd_joint_pos")
-            steps = env.plan_demo(seed)
-            if steps is not None:
-                store.append(steps, {"seed": seed, "task": task, "instruction": env.instruction,
-                                     "steps": int(steps.shape[0])})
-                bar.update(1)
-            tried[seed] = {"seed": seed, "saved": steps is not None, "status": env.last_plan_status}
-            with open(log, "a") as f:
-                f.write(json.dumps(tried[seed]) + "\n")
-    finally:
-        bar.close()
-        if env is not None:
-            env.close()
-    failures: dict[str, int] = {}
-    for r in tried.values():
-        if not r["saved"]:
-            failures[r.get("status", "failed")] = failures.get(r.get("status", "failed"), 0) + 1
-    return {"saved": len(store), "tried": len(tried), "failures": failures, "seconds": round(time.time() - t0, 1)}
-
-
 def task_demos(root: Path, n: int, image_size) -> list[tuple[TensorDict, dict]]:
     """The first ``n`` stored demos of a task by scene seed; their frames must be ``image_size``."""
     demos = sorted(DemoStore(root / "episodes"), key=lambda d: d[1]["seed"])[:n]
@@ -335,8 +299,8 @@ def main(cfg: DictConfig) -> dict:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     demo_root = Path(cfg.demos.root) if cfg.demos.root else out / "demos"
-    planner = {t: plan_demos(t, demo_root / t, cfg.demos.per_task, cfg.demos.seed0, cfg.demos.max_tries, cfg.image_size)
-               for t in cfg.tasks}
+    planner = {t: collect_maniskill_demos(t, demo_root / t, cfg.demos.per_task, cfg.image_size, cfg.demos.seed0,
+                                          cfg.demos.max_tries) for t in cfg.tasks}
     for t, p in planner.items():
         print(f"{t}: {p['saved']} demos from {p['tried']} scenes tried; failures {p['failures']}", flush=True)
         if p["saved"] < cfg.demos.per_task:

@@ -28,9 +28,9 @@ from omegaconf import DictConfig
 from lavaman_rl import keys
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.data.executors import Executor, Quota, fill_quotas
+from lavaman_rl.data.collect import collect_maniskill_demos
+from lavaman_rl.data.executors import Executor
 from lavaman_rl.data.pairs import PairWriter
-from lavaman_rl.data.seeded_demos import maniskill_demo_task
 from lavaman_rl.envs.maniskill import TASKS
 
 
@@ -38,25 +38,10 @@ def generate(cfg: DictConfig) -> dict:
     if cfg.task not in TASKS:
         raise ValueError(f"task: unknown ManiSkill task {cfg.task!r}; known: {sorted(TASKS)}")
     out = Path(cfg.out).absolute()  # tasks may run in other processes and on other nodes
-    out.mkdir(parents=True, exist_ok=True)
-    store = DemoStore(out / "episodes")
-    log = out / "attempts.jsonl"
-    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
-    tried = {r["seed"]: r["saved"] for r in rows}
-    done = set(tried) | store.seeds()
-    untried = [s for s in range(cfg.seed0, cfg.seed0 + cfg.max_tries) if s not in done]
     t0 = time.time()
-
-    def record(_key, records):
-        with open(log, "a") as f:
-            for r in records:
-                if r["seed"] not in tried:
-                    tried[r["seed"]] = r["saved"]
-                    f.write(json.dumps({"seed": r["seed"], "saved": r["saved"]}) + "\n")
-
-    quota = Quota((str(out / "episodes"), cfg.task, list(cfg.image_size)), untried, int(cfg.n) - len(store))
-    fill_quotas(maniskill_demo_task, {cfg.task: quota}, Executor.from_cfg(cfg), int(cfg.get("seeds_per_task", 4)),
-                desc=f"{cfg.task} demos", on_records=record)
+    planner = collect_maniskill_demos(cfg.task, out, int(cfg.n), cfg.image_size, int(cfg.seed0), int(cfg.max_tries),
+                                      Executor.from_cfg(cfg), int(cfg.get("seeds_per_task", 4)))
+    store = DemoStore(out / "episodes")
     if cfg.pairs and len(store):  # rebuilt from all stored episodes, then swapped in
         tmp = out / "pairs.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -65,8 +50,9 @@ def generate(cfg: DictConfig) -> dict:
                 writer.add(steps[keys.OBS_IMAGE][0], steps[keys.OBS_IMAGE][-1], meta["instruction"], "maniskill")
         shutil.rmtree(out / "pairs", ignore_errors=True)
         tmp.rename(out / "pairs")
+    solved = planner["tried"] - sum(planner["failures"].values())
     summary = {"task": cfg.task, "n_requested": cfg.n, "n_saved": len(store),
-               "planner_success_rate": sum(tried.values()) / max(len(tried), 1), "seconds": round(time.time() - t0, 1)}
+               "planner_success_rate": solved / max(planner["tried"], 1), "seconds": round(time.time() - t0, 1)}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     print(json.dumps(summary))
     return summary

@@ -76,3 +76,42 @@ def test_episode_instructions_one_per_step_from_steps_or_metadata():
     assert episode_instructions(steps, {"instruction": "z"}) == ["z", "z", "z"]
     with pytest.raises(KeyError, match="seed 7"):
         episode_instructions(steps, {"seed": 7})
+
+
+class _PlannerStub:
+    """A ManiSkill env whose planner solves every scene whose seed is not divisible by 3."""
+
+    task, instruction = "PickCube-v1", "pick up the cube"
+
+    def __init__(self, *a, **k):
+        self.last_plan_status = None
+        self.closed = False
+
+    def plan_demo(self, seed):
+        if seed % 3 == 0:
+            self.last_plan_status = "planner failed: no IK"
+            return None
+        self.last_plan_status = "success"
+        return TensorDict({"action": torch.full((2, 8), float(seed))}, [2])
+
+    def close(self):
+        self.closed = True
+
+
+def test_maniskill_collector_keeps_the_first_solved_scenes_and_logs_every_failure(tmp_path, monkeypatch):
+    import json
+
+    from lavaman_rl.data import seeded_demos
+    from lavaman_rl.data.collect import collect_maniskill_demos
+
+    monkeypatch.setattr(seeded_demos, "maniskill_env", _PlannerStub)
+    rep = collect_maniskill_demos("PickCube-v1", tmp_path, n=4, image_size=(8, 8), seed0=0, max_tries=10)
+    assert DemoStore(tmp_path / "episodes").seeds() == {1, 2, 4, 5}  # 0 and 3 unsolved
+    assert rep["saved"] == 4 and rep["tried"] == 6 and rep["failures"] == {"planner failed: no IK": 2}
+    log = [json.loads(x) for x in (tmp_path / "attempts.jsonl").read_text().splitlines()]
+    assert [r["seed"] for r in log] == [0, 1, 2, 3, 4, 5]
+    assert [r.get("status") for r in log if not r["saved"]] == ["planner failed: no IK"] * 2
+    # more demos later: the scenes tried are not planned again, the next ones are
+    rep = collect_maniskill_demos("PickCube-v1", tmp_path, n=6, image_size=(8, 8), seed0=0, max_tries=10)
+    assert DemoStore(tmp_path / "episodes").seeds() == {1, 2, 4, 5, 7, 8}
+    assert rep["tried"] == 9 and [json.loads(x)["seed"] for x in (tmp_path / "attempts.jsonl").read_text().splitlines()] == list(range(9))

@@ -75,7 +75,8 @@ def store_seeds(root: str | os.PathLike, seeds: Sequence[int], make_env: Callabl
         if saved:
             store.append(td, meta)
         records.append({"seed": seed, "saved": bool(saved), "total_reward": meta.get("total_reward"),
-                        **({"unbuildable": True} if meta.get("unbuildable") else {})})
+                        **({"unbuildable": True} if meta.get("unbuildable") else {}),
+                        **({"status": meta["status"]} if "status" in meta else {})})
     return records
 
 
@@ -164,16 +165,17 @@ def maniskill_env(task: str, image_size: tuple[int, int]):
 
 
 def maniskill_episode(env, seed: int):
-    """Motion-planned demo of scene ``seed``: ``(steps [T] | None, meta, saved)``."""
+    """Motion-planned demo of scene ``seed``: ``(steps [T] | None, meta, saved)``; an unsolved scene's
+    meta (never stored) carries the planner's ``status``."""
     steps = env.plan_demo(int(seed))
     meta = {"seed": int(seed), "task": env.task, "instruction": env.instruction}
     if steps is None:
-        return None, meta, False
+        return None, {**meta, "status": env.last_plan_status}, False
     meta["steps"] = int(steps.shape[0])
     return steps, meta, True
 
 
 def maniskill_demo_task(root: str, task: str, image_size: list[int], seeds: list[int]) -> list[dict]:
-    """One task of ``recipes/generate_maniskill_demos.py``: the planned demos of ``seeds`` into ``root``."""
+    """One task of :func:`lavaman_rl.data.collect.collect_maniskill_demos`: the planned demos of ``seeds`` into ``root``."""
     return store_seeds(root, seeds, partial(maniskill_env, task, tuple(int(v) for v in image_size)),
                        maniskill_episode)
