@@ -1,6 +1,8 @@
-"""The paper's tabletop tables (Tables 1 and 2) in its protocol: one multi-task model per cell, ≥ 3 runs
-at 10 demonstrations per task, checkpoints chosen on val seeds, test seeds read once, each cell's
-record committed as it lands, the tables rebuilt from the records alone.
+"""The paper's tables in its protocol, each cell's record committed as it lands and the tables rebuilt
+from the records alone. Tables 1 and 2 (tabletop): one multi-task model per cell, ≥ 3 runs at 10
+demonstrations per task, checkpoints chosen on val seeds, test seeds read once. Table 3a (grounding,
+``table=3a``): one box head per backbone and seed on frozen features, every evaluation expression
+scored once (``lavaman_rl.studies.grounding_table``).
 
     python recipes/reproduce.py table=1                    # every cell of table 1 without a record
     python recipes/reproduce.py table=1 action=status      # done / left, measured and estimated wall time
@@ -22,7 +24,7 @@ from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.evaluate.tables import write_json
-from lavaman_rl.studies import lift_study, reproduce
+from lavaman_rl.studies import grounding_table, lift_study, reproduce
 from lavaman_rl.studies.replicates import select_cells, study_settings
 from lavaman_rl.train.configs import register_configs
 
@@ -81,10 +83,48 @@ def run(cfg: DictConfig) -> None:
               desc=f"table {cfg.table} cells", on_result=landed)
 
 
+# -- table 3a: grounding (lavaman_rl.studies.grounding_table) ------------------------------------------
+def grounding_cells(cfg: DictConfig, restrict: bool = True) -> list:
+    g = cfg.grounding
+    cells = grounding_table.cells(OmegaConf.to_container(cfg.backbones), int(g.seeds), g.text_only)
+    return select_cells(cells, cfg.only) if restrict else cells
+
+
+def grounding_settings(cfg: DictConfig) -> dict:
+    return {"train": OmegaConf.to_container(cfg.grounding.train), "data": OmegaConf.to_container(cfg.grounding.data)}
+
+
+def grounding(cfg: DictConfig) -> None:
+    out = Path(cfg.records) / "table3a"
+    cells = grounding_cells(cfg, restrict=False)
+    if cfg.action == "run":
+        for name, init in cfg.backbones.items():
+            if init is not None:
+                check_backbone_source(init, f"backbones.{name}")
+        todo = [c for c in grounding_cells(cfg) if grounding_table.read_record(cfg.records, c, **grounding_settings(cfg)) is None]
+        kwargs = dict(records=str(cfg.records), work=str(Path(cfg.work) / "grounding"), **grounding_settings(cfg),
+                      workers=int(cfg.workers), threads=int(cfg.threads))
+        for c in todo:  # one at a time: the scenes are rendered by the first, with `workers` processes
+            rec = grounding_table.run_cell(c, **kwargs)
+            print(f"table 3a {c.name}: Total {rec['accuracy']['Total']['acc']:.3f} ({rec['wall_s'] / 60:.1f} min)", flush=True)
+    res = grounding_table.summarise(cells, cfg.records, cfg.baseline, **grounding_settings(cfg))
+    if cfg.action == "status":
+        print(f"table 3a: {res['status']['done']} done, {res['status']['left']} left")
+        return
+    res["config"] = {"backbones": OmegaConf.to_container(cfg.backbones), "baseline": cfg.baseline,
+                     "grounding": OmegaConf.to_container(cfg.grounding)}
+    write_json(res, out / "results.json")
+    atomic_write_text(out / "table.md", grounding_table.markdown(res) + "\n")
+    print(grounding_table.markdown(res))
+
+
 @hydra.main(version_base=None, config_path="config", config_name="reproduce")
 def main(cfg: DictConfig) -> None:
     if cfg.action not in ("run", "status", "aggregate"):
         raise ValueError(f"action: expected run, status or aggregate, got {cfg.action!r}")
+    if str(cfg.table) == "3a":
+        grounding(cfg)
+        return
     reproduce.target(cfg.table)
     if cfg.action == "run":
         run(cfg)

@@ -24,15 +24,22 @@ def accuracy_by_clutter(pred: torch.Tensor, target: torch.Tensor, clutter: torch
 
 
 @torch.no_grad()
-def evaluate_grounding(backbone, head, dataset, batch: int = 32) -> tuple[dict, torch.Tensor]:
-    """Runs the backbone + head over ``dataset``; returns (accuracy table, predicted boxes ``[n, 4]``)."""
+def predict_boxes(backbone, head, dataset, batch: int = 32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Runs the backbone + head over ``dataset``: predicted boxes ``[n, 4]``, target boxes ``[n, 4]``
+    and clutter levels ``[n]``, in dataset order."""
     backbone.eval()
     head.eval()
     feats = backbone_features(backbone, dataset, batch=batch, desc="evaluate")
     dev = next(head.parameters()).device
     pred = torch.cat([head(feats[i:i + batch].clone().to(dev)).get(keys.GROUNDING_PRED).cpu()
                       for i in range(0, len(feats), batch)])
-    return accuracy_by_clutter(pred, feats.get(keys.GROUNDING_BOX), feats.get(keys.GROUNDING_CLUTTER)), pred
+    return pred, feats.get(keys.GROUNDING_BOX), feats.get(keys.GROUNDING_CLUTTER)
+
+
+def evaluate_grounding(backbone, head, dataset, batch: int = 32) -> tuple[dict, torch.Tensor]:
+    """Runs the backbone + head over ``dataset``; returns (accuracy table, predicted boxes ``[n, 4]``)."""
+    pred, target, clutter = predict_boxes(backbone, head, dataset, batch)
+    return accuracy_by_clutter(pred, target, clutter), pred
 
 
 def grounding_table(results: dict[str, dict]) -> str:

@@ -35,7 +35,7 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.threads import set_threads
 
-__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "run_replicate", "run_group", "select_cells", "study_settings", "scores", "paired_runs"]
+__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "read_record_as", "run_replicate", "run_group", "select_cells", "study_settings", "scores", "paired_runs"]
 
 RECORD_VERSION = 1
 
@@ -112,15 +112,24 @@ def read_record(records: str | os.PathLike, cell: Replicate, train: dict | None 
 
 
 def read_checked_record(path: Path, cell, train: dict | None = None, model: dict | None = None) -> dict | None:
-    """The record at ``path`` of any study's ``cell`` (a dataclass with ``init``, ``run``, ``steps`` and
-    ``save_every``), checked against the cell, its weights and (when given) the settings; None when absent."""
+    """The record at ``path`` of a fine-tuning study's ``cell`` (a dataclass with ``init``, ``run``,
+    ``steps`` and ``save_every``), checked against the cell, its weights and (when given) the settings;
+    None when absent."""
+    return read_record_as(path, cell, {"train": None if train is None else asdict(cell_config(cell, train)),
+                                       "model": model})
+
+
+def read_record_as(path: Path, cell, settings: dict[str, dict | None]) -> dict | None:
+    """The record at ``path`` of any study's ``cell`` (a dataclass with ``init``), checked against the
+    cell, the SHA-256 of its weights and every ``settings`` entry that is not None (``{record key:
+    expected dict}``); None when absent. A mismatch is an error naming the difference."""
     rec = read_json(path, "cell record", missing=None)
     if rec is None:
         return None
     if rec["cell"] != asdict(cell):
         raise ValueError(f"{path}: recorded for {rec['cell']}, the study now asks for {asdict(cell)}; move the old "
                          f"records away or restore the configuration")
-    for name, want in (("train", None if train is None else asdict(cell_config(cell, train))), ("model", model)):
+    for name, want in settings.items():
         want = None if want is None else json.loads(json.dumps(want))
         if want is not None and rec[name] != want:
             diff = {k: (rec[name].get(k), v) for k, v in want.items() if rec[name].get(k) != v}

@@ -5,13 +5,15 @@
 #   python recipes/reproduce.py table=1 action=status      # cells done / left, wall time and the estimate for the rest
 #   python recipes/reproduce.py table=1 action=aggregate   # results.json, table.md, plot from the records only
 #   python recipes/reproduce.py table=2 "only=['10demos/scratch/*']"   # a subset (fnmatch on <n>demos/<backbone>/run<r>)
+#   python recipes/reproduce.py table=3a                   # grounding (paper Table 3a), node `grounding` below
 defaults:
   - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
   - finetune@train: base       # the schema of `train` (FinetuneConfig)
+  - grounding@grounding.train: base   # the schema of `grounding.train` (GroundingConfig: frozen backbone, 600 steps)
   - _self_
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: disabled
-table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2)
+table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2) | 3a (grounding, paper Table 3a)
 action: run                    # run | status | aggregate
 records: docs/results/reproduce   # committed: records/table<k>/<n>demos/<backbone>/run<r>.json and the outputs
 work: runs/reproduce           # checkpoints, val caches, demos (never needed once a record is written)
@@ -19,6 +21,7 @@ demos_root: null               # <root>/<task>/ DemoStores of train seeds 0, 2, 
 mode: seen
 backbones:                     # row -> init: a shipped name, a save_lavaman directory, or null (random init)
   shipped: tiny-tabletop
+  no_language: tiny-tabletop-no-language   # pretrained on the same pairs with empty instructions
   scratch: null
 baseline: scratch
 budgets:                       # demonstrations per training task; run r trains on episodes r*n ... (r+1)*n - 1
@@ -30,6 +33,15 @@ threads: 1                     # torch threads per cell
 train:                         # FinetuneConfig (steps / save_every / seed per run come from the budget)
   warmup_steps: 30
   map_stride: 2                # half-resolution affordance maps (docs/tabletop_finetune.md, "Half-resolution maps")
+grounding:                     # table=3a (lavaman_rl.studies.grounding_table): rows x seeds, records table3a/<row>/seed<s>.json
+  text_only: shipped           # a row with these weights and every image grey: what the instruction alone locates
+  seeds: 3
+  data:                        # simulated OCID-style scenes, the same for every cell (rendered once into ${work}/grounding)
+    train_scenes: 240
+    eval_scenes: 90
+    per_scene: 3
+    object_split: train
+    scratch_like: tiny-tabletop  # the random-init row has this architecture
 eval:
   n_val: 20                    # val seeds per task and checkpoint (selection on the average over the table's tasks)
   n_test: 100                  # test seeds per task, read once per cell (the paper's 100)
