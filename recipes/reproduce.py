@@ -25,7 +25,7 @@ from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import grounding_table, lift_study, reproduce
-from lavaman_rl.studies.replicates import select_cells, study_settings
+from lavaman_rl.studies.replicates import select_cells, study_settings, study_status
 from lavaman_rl.train.configs import register_configs
 
 register_configs()
@@ -107,10 +107,11 @@ def grounding(cfg: DictConfig) -> None:
         for c in todo:  # one at a time: the scenes are rendered by the first, with `workers` processes
             rec = grounding_table.run_cell(c, **kwargs)
             print(f"table 3a {c.name}: Total {rec['accuracy']['Total']['acc']:.3f} ({rec['wall_s'] / 60:.1f} min)", flush=True)
-    res = grounding_table.summarise(cells, cfg.records, cfg.baseline, **grounding_settings(cfg))
     if cfg.action == "status":
-        print(f"table 3a: {res['status']['done']} done, {res['status']['left']} left")
+        recs = {c: grounding_table.read_record(cfg.records, c, **grounding_settings(cfg)) for c in cells}
+        print("\n".join(lift_study.status_lines(study_status(cells, recs, lambda c: c.backbone), 1, "table 3a ")))
         return
+    res = grounding_table.summarise(cells, cfg.records, cfg.baseline, **grounding_settings(cfg))
     res["config"] = {"backbones": OmegaConf.to_container(cfg.backbones), "baseline": cfg.baseline,
                      "grounding": OmegaConf.to_container(cfg.grounding)}
     write_json(res, out / "results.json")

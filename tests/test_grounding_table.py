@@ -103,7 +103,8 @@ def test_one_tiny_cell_on_the_real_pipeline_and_the_recipe(tmp_path):
               "grounding.train.steps=6", "grounding.train.batch_size=4", "grounding.train.log_every=3"]
     status = subprocess.run(common + ["action=status"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert status.returncode == 0, status.stderr
-    assert "1 done, 1 left" in status.stdout
+    assert "done  table 3a shipped/seed0" in status.stdout and "left  table 3a scratch/seed0" in status.stdout
+    assert "1 done (" in status.stdout and "1 left" in status.stdout
     agg = subprocess.run(common + ["action=aggregate"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert agg.returncode == 0, agg.stderr
     res = json.loads((tmp_path / "records" / "table3a" / "results.json").read_text())

@@ -162,7 +162,7 @@ def run_cell(cell: GroundingCell, records: str | os.PathLike, work: str | os.Pat
         "accuracy": accuracy_by_clutter(pred, target, clutter),
         "expressions": [{"clutter": int(c), "iou": round(float(v), 6), "hit": bool(v >= IOU_THRESHOLD)}
                         for c, v in zip(clutter.tolist(), iou.tolist())],
-        "machine": machine_info(),
+        "machine": {**machine_info(), "precision": "fp32"},  # the head trains and the frozen features run in fp32
         "wall_s": round(time.time() - t0, 1),
     }
     write_json(rec, record_path(records, cell))

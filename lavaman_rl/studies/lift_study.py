@@ -22,7 +22,7 @@ import numpy as np
 from lavaman_rl.atomic import save_figure
 from lavaman_rl.evaluate import study_stats
 from lavaman_rl.evaluate.tables import format_score
-from lavaman_rl.studies.replicates import Replicate, paired_runs, read_record, scores
+from lavaman_rl.studies.replicates import Replicate, paired_runs, read_record, scores, study_status
 
 __all__ = ["cells", "records_of", "status", "status_lines", "summarise", "summarise_records", "markdown", "plot", "TARGETS"]
 
@@ -50,27 +50,10 @@ def records_of(cells_: list[Replicate], records: str | os.PathLike, train: dict 
 
 def status(cells_: list[Replicate], records: str | os.PathLike, train: dict | None = None,
            model: dict | None = None) -> dict:
-    """``{done, left, wall_s_done, estimate_s_left, rows}``; a left cell's estimate is the mean wall time
-    of the done cells of its task (train + val + test; a cell whose training another one shares costs
-    its val + test only), else of all done cells."""
-    recs = {c: read_record(records, c, train, model) for c in cells_}
-    done = [c for c in cells_ if recs[c] is not None]
-    cost = {c: sum(recs[c]["wall_s"].values()) for c in done}
-    by_task: dict[str, list[float]] = {}
-    for c in done:
-        by_task.setdefault(c.task, []).append(cost[c])
-    overall = float(np.mean(list(cost.values()))) if cost else None
-    rows, left_s = [], 0.0
-    for c in cells_:
-        if c in cost:
-            rows.append({"cell": c.name, "done": True, "wall_s": cost[c],
-                         "machine": f"{recs[c]['machine']['cpu']} {recs[c]['machine']['precision']}"})
-        else:
-            est = float(np.mean(by_task[c.task])) if c.task in by_task else overall
-            left_s += est or 0.0
-            rows.append({"cell": c.name, "done": False, "estimate_s": est})
-    return {"done": len(done), "left": len(cells_) - len(done), "wall_s_done": float(sum(cost.values())),
-            "estimate_s_left": left_s if overall is not None else None, "rows": rows}
+    """``replicates.study_status``: a left cell's estimate is the mean wall time of the done cells of its
+    task (train + val + test; a cell whose training another one shares costs its val + test only), else
+    of all done cells."""
+    return study_status(cells_, {c: read_record(records, c, train, model) for c in cells_}, lambda c: c.task)
 
 
 def status_lines(st: dict, workers: int, prefix: str = "") -> list[str]:

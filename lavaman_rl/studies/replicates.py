@@ -35,7 +35,7 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.threads import set_threads
 
-__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "read_record_as", "run_replicate", "run_group", "select_cells", "study_settings", "scores", "paired_runs"]
+__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "read_record_as", "run_replicate", "run_group", "select_cells", "study_settings", "study_status", "scores", "paired_runs"]
 
 RECORD_VERSION = 1
 
@@ -246,6 +246,31 @@ def study_settings(cfg) -> dict:
     from omegaconf import OmegaConf
 
     return {"train": OmegaConf.to_container(cfg.train), "model": OmegaConf.to_container(cfg.model)}
+
+
+def study_status(cells: list, recs: dict, group) -> dict:
+    """``{done, left, wall_s_done, estimate_s_left, rows}`` of any study's ``cells`` given their records
+    (``{cell: record or None}``; a record's ``wall_s`` is seconds or ``{stage: seconds}``): a left cell's
+    estimate is the mean wall time of the done cells of its ``group(cell)``, else of all done cells
+    (None before any is done)."""
+    cost = {c: (sum(r["wall_s"].values()) if isinstance(r["wall_s"], dict) else float(r["wall_s"]))
+            for c, r in recs.items() if r is not None}
+    by_group: dict = {}
+    for c, v in cost.items():
+        by_group.setdefault(group(c), []).append(v)
+    overall = float(np.mean(list(cost.values()))) if cost else None
+    rows, left_s = [], 0.0
+    for c in cells:
+        if c in cost:
+            m = recs[c]["machine"]
+            rows.append({"cell": c.name, "done": True, "wall_s": cost[c], "machine": f"{m['cpu']} {m['precision']}"})
+        else:
+            same = by_group.get(group(c))
+            est = float(np.mean(same)) if same else overall
+            left_s += est or 0.0
+            rows.append({"cell": c.name, "done": False, "estimate_s": est})
+    return {"done": len(cost), "left": len(cells) - len(cost), "wall_s_done": float(sum(cost.values())),
+            "estimate_s_left": left_s if overall is not None else None, "rows": rows}
 
 
 def run_group(group: list[Replicate], kwargs: dict) -> list[dict]:

@@ -29,8 +29,8 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate import study_stats
 from lavaman_rl.evaluate.tables import OOPP_TASKS, RAVENS_TASKS, write_json
 from lavaman_rl.studies.lift_study import summarise_records
-from lavaman_rl.studies.replicates import (best_checkpoint, cell_config, read_checked_record, val_scores,
-                                           weights_sha256)
+from lavaman_rl.studies.replicates import (best_checkpoint, cell_config, read_checked_record, study_status,
+                                           val_scores, weights_sha256)
 from lavaman_rl.threads import set_threads
 
 __all__ = ["Target", "TARGETS", "TableCell", "target", "cells", "record_path", "read_record", "run_cell", "run_cell_with", "status",
@@ -209,23 +209,9 @@ def run_cell(cell: TableCell, records: str | os.PathLike, work: str | os.PathLik
 
 def status(cells_: list[TableCell], records: str | os.PathLike, train: dict | None = None,
            model: dict | None = None) -> dict:
-    """``{done, left, wall_s_done, estimate_s_left, rows}``; a left cell's estimate is the mean wall time
-    of the done cells of its budget, else of all done cells (None before any is done)."""
-    recs = {c: read_record(records, c, train, model) for c in cells_}
-    cost = {c: sum(r["wall_s"].values()) for c, r in recs.items() if r is not None}
-    overall = sum(cost.values()) / len(cost) if cost else None
-    rows, left_s = [], 0.0
-    for c in cells_:
-        if c in cost:
-            m = recs[c]["machine"]
-            rows.append({"cell": c.name, "done": True, "wall_s": cost[c], "machine": f"{m['cpu']} {m['precision']}"})
-        else:
-            same = [v for k, v in cost.items() if k.n_demos == c.n_demos]
-            est = sum(same) / len(same) if same else overall
-            left_s += est or 0.0
-            rows.append({"cell": c.name, "done": False, "estimate_s": est})
-    return {"done": len(cost), "left": len(cells_) - len(cost), "wall_s_done": float(sum(cost.values())),
-            "estimate_s_left": left_s if overall is not None else None, "rows": rows}
+    """``replicates.study_status``: a left cell's estimate is the mean wall time of the done cells of its
+    budget, else of all done cells (None before any is done)."""
+    return study_status(cells_, {c: read_record(records, c, train, model) for c in cells_}, lambda c: c.n_demos)
 
 
 def summarise(cells_: list[TableCell], records: str | os.PathLike, baseline: str = "scratch",
