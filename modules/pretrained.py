@@ -19,6 +19,7 @@ the config.
 
 from __future__ import annotations
 
+import abc
 import json
 import os
 from pathlib import Path
@@ -63,19 +64,20 @@ def read_weights(directory: str | os.PathLike, map_location: str | torch.device 
         raise ValueError(f"weights {str(path)!r} are corrupt: {e}") from e
 
 
-class Pretrained:
+class Pretrained(abc.ABC):
     """Mixin for an ``nn.Module``: ``save_pretrained`` / ``from_pretrained`` over ``config.json`` +
-    ``model.safetensors``. Subclasses implement :meth:`pretrained_config` and :meth:`from_config`."""
+    ``model.safetensors``. Subclasses implement :meth:`pretrained_config` and :meth:`from_config`
+    (a class lacking either cannot be instantiated)."""
 
+    @abc.abstractmethod
     def pretrained_config(self) -> dict:
         """What :meth:`from_config` needs to rebuild this module (JSON-serialisable)."""
-        raise NotImplementedError
 
     @classmethod
+    @abc.abstractmethod
     def from_config(cls, config: dict, directory: Path, map_location: str | torch.device = "cpu", **kwargs):
         """A freshly initialised module of ``config``; ``directory`` is where it is being loaded from
         (for parts stored in sub-directories)."""
-        raise NotImplementedError
 
     def pretrained_state(self) -> dict[str, torch.Tensor]:
         """The tensors written to ``model.safetensors`` (default: the whole state dict)."""

@@ -12,6 +12,7 @@ from lavaman_rl import keys
 from lavaman_rl.envs.tabletop.camera import HEIGHT_PX, WIDTH_PX, pix_to_xyz, xyz_to_pix
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy, pose_labels
 from lavaman_rl.workspace import pixels_to_xyz, xy_to_pixels
+from scenes import blocks
 from lavaman_rl.evaluate.tables import markdown_tables, plot_results, summarise, validate_results
 from lavaman_rl.modules.heads.affordance import (
     AffordanceHead,
@@ -27,19 +28,10 @@ H, W = HEIGHT_PX, WIDTH_PX
 
 
 def _blob_batch(b: int, seed: int = 0):
-    """Images with a red square at the pick label and a green one at the place label."""
+    """Images with a red square at the pick label and a green one at the place label, and the generator
+    they were drawn from (``tests/scenes.blocks``)."""
     g = torch.Generator().manual_seed(seed)
-    img = torch.zeros(b, 3, H, W, dtype=torch.uint8)
-    hgt = torch.zeros(b, 1, H, W)
-    pick = torch.stack([torch.randint(10, H - 10, (b,), generator=g), torch.randint(10, W - 10, (b,), generator=g)], -1)
-    place = torch.stack([torch.randint(10, H - 10, (b,), generator=g), torch.randint(10, W - 10, (b,), generator=g)], -1)
-    for i in range(b):
-        r, c = pick[i].tolist()
-        img[i, 0, r - 3 : r + 4, c - 3 : c + 4] = 255
-        hgt[i, 0, r - 3 : r + 4, c - 3 : c + 4] = 0.05
-        r, c = place[i].tolist()
-        img[i, 1, r - 3 : r + 4, c - 3 : c + 4] = 255
-    return img, hgt, pick, place, g
+    return (*blocks(b, H, W, margin=10, pick_half=3, place_half=3, pick_height=0.05, generator=g), g)
 
 
 def test_augmented_labels_point_at_the_same_object_pixel():

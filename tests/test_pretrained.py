@@ -127,3 +127,13 @@ def test_corrupt_weights_name_the_file(tmp_path):
     (d / "model.safetensors").write_bytes(b"not a safetensors file")
     with pytest.raises(ValueError, match="box/model.safetensors.*corrupt"):
         BoxHead.from_pretrained(d)
+
+
+def test_a_model_class_must_say_how_to_rebuild_itself():
+    from lavaman_rl.modules.pretrained import Pretrained
+
+    class NoConfig(Pretrained, torch.nn.Module):
+        pass
+
+    with pytest.raises(TypeError, match="from_config.*pretrained_config"):
+        NoConfig()
