@@ -179,12 +179,6 @@ class LavaMan(Pretrained, TensorDictSequential):
                              f"the checkpoint expects {cfg.text_dim}")
         return build_lavaman(cfg, text)
 
-    def load_pretrained_state(self, state: dict, directory: Path) -> None:
-        missing, unexpected = self.load_state_dict(state, strict=False)
-        missing = [k for k in missing if not k.startswith(_TEXT_PREFIX)]
-        if missing or unexpected:
-            raise ValueError(f"checkpoint {directory} does not match its config: missing {missing}, unexpected {unexpected}")
-
     @classmethod
     def from_pretrained(cls, directory: str | os.PathLike, map_location: str | torch.device = "cpu",
                         text_encoder: "str | TextEncoder | None" = None) -> "LavaMan":

@@ -106,8 +106,11 @@ class Pretrained(abc.ABC):
         return model.to(map_location)
 
     def load_pretrained_state(self, state: dict[str, torch.Tensor], directory: Path) -> None:
-        """Load ``model.safetensors``' tensors; an error naming ``directory`` if they do not match."""
+        """Load ``model.safetensors``' tensors; an error naming ``directory`` if they do not match (the
+        entries :meth:`pretrained_state` leaves out, e.g. a frozen text tower, are not expected)."""
         missing, unexpected = self.load_state_dict(state, strict=False)
+        saved = set(self.pretrained_state())
+        missing = [k for k in missing if k in saved]
         if missing or unexpected:
             raise ValueError(f"weights in {str(directory)!r} do not match its config: "
                              f"missing {sorted(missing)}, unexpected {sorted(unexpected)}")

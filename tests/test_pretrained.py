@@ -137,3 +137,14 @@ def test_a_model_class_must_say_how_to_rebuild_itself():
 
     with pytest.raises(TypeError, match="from_config.*pretrained_config"):
         NoConfig()
+
+
+def test_weights_missing_a_saved_tensor_are_refused_but_the_text_tower_is_not_expected(tmp_path):
+    d = make_lavaman("tiny", "minilm", (64, 32)).save_pretrained(tmp_path / "bb")
+    state = load_file(str(d / "model.safetensors"))
+    assert not any(k.startswith("module.0.") for k in state)  # the frozen text tower is not saved...
+    LavaMan.from_pretrained(d)  # ...and not expected back
+    dropped = sorted(state)[0]
+    save_file({k: v for k, v in state.items() if k != dropped}, str(d / "model.safetensors"))
+    with pytest.raises(ValueError, match=f"do not match its config: missing \\['{dropped}'\\]"):
+        LavaMan.from_pretrained(d)
