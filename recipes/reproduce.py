@@ -2,7 +2,9 @@
 from the records alone. Tables 1 and 2 (tabletop): one multi-task model per cell, ≥ 3 runs at 10
 demonstrations per task, checkpoints chosen on val seeds, test seeds read once. Table 3a (grounding,
 ``table=3a``): one box head per backbone and seed on frozen features, every evaluation expression
-scored once (``lavaman_rl.studies.grounding_table``).
+scored once (``lavaman_rl.studies.grounding_table``). Table 3b (Franka Kitchen, ``table=3b``): one BC
+policy per backbone × view × seed × task on frozen features, chosen on val rollouts and tested once
+(``lavaman_rl.studies.kitchen_table``).
 
     python recipes/reproduce.py table=1                    # every cell of table 1 without a record
     python recipes/reproduce.py table=1 action=status      # done / left, measured and estimated wall time
@@ -24,7 +26,7 @@ from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.evaluate.tables import write_json
-from lavaman_rl.studies import grounding_table, lift_study, reproduce
+from lavaman_rl.studies import grounding_table, kitchen_table, lift_study, reproduce
 from lavaman_rl.studies.replicates import select_cells, study_settings, study_status
 from lavaman_rl.train.configs import register_configs
 
@@ -119,12 +121,61 @@ def grounding(cfg: DictConfig) -> None:
     print(grounding_table.markdown(res))
 
 
+# -- table 3b: Franka Kitchen (lavaman_rl.studies.kitchen_table) -----------------------------------------
+def kitchen_cells(cfg: DictConfig, restrict: bool = True) -> list:
+    k = cfg.kitchen
+    cells = kitchen_table.cells(OmegaConf.to_container(cfg.backbones), list(k.tasks), list(k.views), int(k.seeds))
+    return select_cells(cells, cfg.only) if restrict else cells
+
+
+def kitchen_settings(cfg: DictConfig) -> dict:
+    k = cfg.kitchen
+    return {"bc": OmegaConf.to_container(k.bc),
+            "protocol": {"per_task": int(k.demos.per_task), "n_val": int(k.n_val), "n_test": int(k.n_test),
+                         "pool": k.pool, "scratch_like": k.scratch_like}}
+
+
+def kitchen(cfg: DictConfig) -> None:
+    out = Path(cfg.records) / "table3b"
+    cells = kitchen_cells(cfg, restrict=False)
+    if cfg.action == "run":
+        from lavaman_rl.data.kitchen_demos import generate_kitchen_demos
+
+        for name, init in cfg.backbones.items():
+            if init is not None:
+                check_backbone_source(init, f"backbones.{name}")
+        todo = [c for c in kitchen_cells(cfg) if kitchen_table.read_record(cfg.records, c, **kitchen_settings(cfg)) is None]
+        demos_root = Path(cfg.work) / "kitchen_demos"
+        if todo:  # both views of every task's demonstrations, shared by every cell
+            d = cfg.kitchen.demos
+            generate_kitchen_demos(demos_root, tasks=sorted({c.task for c in todo}), per_task=int(d.per_task),
+                                   seed=int(d.seed), noise=float(d.noise), executor=Executor(workers=max(int(cfg.workers), 1)))
+        kwargs = dict(records=str(cfg.records), demos_root=str(demos_root), **kitchen_settings(cfg), threads=int(cfg.threads))
+
+        def landed(i: int, rec: dict) -> None:
+            print(f"table 3b {todo[i].name}: test {rec['score']:.1f} % (step {rec['checkpoint']}, "
+                  f"{sum(rec['wall_s'].values()) / 60:.1f} min)", flush=True)
+
+        run_tasks(kitchen_table.run_cell_with, [(c, kwargs) for c in todo], Executor(workers=max(int(cfg.workers), 1)),
+                  desc="table 3b cells", on_result=landed)
+    if cfg.action == "status":
+        recs = {c: kitchen_table.read_record(cfg.records, c, **kitchen_settings(cfg)) for c in cells}
+        print("\n".join(lift_study.status_lines(study_status(cells, recs, lambda c: c.task), int(cfg.workers), "table 3b ")))
+        return
+    res = kitchen_table.summarise(cells, cfg.records, cfg.baseline, **kitchen_settings(cfg))
+    res["config"] = {"backbones": OmegaConf.to_container(cfg.backbones), "baseline": cfg.baseline,
+                     "kitchen": OmegaConf.to_container(cfg.kitchen)}
+    write_json(res, out / "results.json")
+    atomic_write_text(out / "table.md", kitchen_table.markdown(res) + "\n")
+    print(kitchen_table.markdown(res))
+
+
 @hydra.main(version_base=None, config_path="config", config_name="reproduce")
 def main(cfg: DictConfig) -> None:
     if cfg.action not in ("run", "status", "aggregate"):
         raise ValueError(f"action: expected run, status or aggregate, got {cfg.action!r}")
-    if str(cfg.table) == "3a":
-        grounding(cfg)
+    if str(cfg.table) in ("3a", "3b"):
+        (grounding if str(cfg.table) == "3a" else kitchen)(cfg)
         return
     reproduce.target(cfg.table)
     if cfg.action == "run":

@@ -6,14 +6,16 @@
 #   python recipes/reproduce.py table=1 action=aggregate   # results.json, table.md, plot from the records only
 #   python recipes/reproduce.py table=2 "only=['10demos/scratch/*']"   # a subset (fnmatch on <n>demos/<backbone>/run<r>)
 #   python recipes/reproduce.py table=3a                   # grounding (paper Table 3a), node `grounding` below
+#   python recipes/reproduce.py table=3b                   # Franka Kitchen (paper Table 3b), node `kitchen` below
 defaults:
   - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
   - finetune@train: base       # the schema of `train` (FinetuneConfig)
   - grounding@grounding.train: base   # the schema of `grounding.train` (GroundingConfig: frozen backbone, 600 steps)
+  - bc@kitchen.bc: base        # the schema of `kitchen.bc` (BCConfig: R3M's MLP, Adam 1e-3, batch 32)
   - _self_
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: disabled
-table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2) | 3a (grounding, paper Table 3a)
+table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2) | 3a (grounding) | 3b (Franka Kitchen)
 action: run                    # run | status | aggregate
 records: docs/results/reproduce   # committed: records/table<k>/<n>demos/<backbone>/run<r>.json and the outputs
 work: runs/reproduce           # checkpoints, val caches, demos (never needed once a record is written)
@@ -42,6 +44,21 @@ grounding:                     # table=3a (lavaman_rl.studies.grounding_table): 
     per_scene: 3
     object_split: train
     scratch_like: tiny-tabletop  # the random-init row has this architecture
+kitchen:                       # table=3b (lavaman_rl.studies.kitchen_table): rows x views x seeds x tasks, records table3b/<row>/<view>/seed<s>/<task>.json
+  tasks: [turn_knob, open_door, flip_switch, open_microwave, slide_door]
+  views: [left_cap, right_cap]
+  seeds: 3
+  demos:                       # scripted-expert demonstrations, both views, rendered once into ${work}/kitchen_demos
+    per_task: 25
+    seed: 0
+    noise: 0.05
+  bc:                          # BCConfig; a cell trains with seed + its seed, checkpoints every eval_every steps
+    steps: 20000
+    eval_every: 5000
+  n_val: 10                    # val rollouts per checkpoint (seeds 100000 + i); the best is tested
+  n_test: 50                   # test rollouts, read once (seeds 200000 + i)
+  pool: mean                   # fused-token pooling of the frozen features
+  scratch_like: tiny-tabletop  # the random-init row has this architecture
 eval:
   n_val: 20                    # val seeds per task and checkpoint (selection on the average over the table's tasks)
   n_test: 100                  # test seeds per task, read once per cell (the paper's 100)
