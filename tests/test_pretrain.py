@@ -191,3 +191,63 @@ def test_recipe_config_maps_to_pretrain_config():
     assert p.preset == "tiny" and p.image_size == (160, 80) and p.model_overrides == {"goal_residual": True} and p.steps == 3000
     assert not p.fusion and not p.asymmetric_mask and p.mask_ratio == 0.95 and p.betas == (0.9, 0.95)
     assert recipe.pretrain_config(ref).preset == "ref" and recipe.pretrain_config(ref).image_size == (224, 224)
+
+
+def test_mae_inputs_hide_the_same_patches_of_one_image_per_sample():
+    from lavaman_rl.train.pretrain import mae_inputs
+
+    start = torch.zeros(64, 3, 32, 32, dtype=torch.uint8)
+    goal = torch.full((64, 3, 32, 32), 255, dtype=torch.uint8)
+    a, b, texts, hidden = mae_inputs(start, goal, 0.75, 8, torch.Generator().manual_seed(0))
+    assert a is b and texts == [""] * 64 and hidden.shape == (64, 16) and bool((hidden.sum(1) == 12).all())
+    picked_goal = a.flatten(1).float().mean(1) == 255
+    assert 10 < int(picked_goal.sum()) < 54  # each image is its pair's start or goal, both occur
+    assert bool(((a.flatten(1) == 0).all(1) | picked_goal).all())
+    again = mae_inputs(start, goal, 0.75, 8, torch.Generator().manual_seed(0))
+    assert torch.equal(again[0], a) and torch.equal(again[3], hidden)
+
+
+def test_mae_prediction_ignores_the_hidden_patches_and_its_loss_falls(pairs, tmp_path):
+    """The masked autoencoder rebuilds an image from its visible patches only: changing the pixels of
+    hidden patches leaves the prediction unchanged, changing a visible one does not; and on the bar
+    pairs its training loss falls."""
+    from lavaman_rl.data.pairs import make_batch
+    from lavaman_rl import keys
+    from lavaman_rl.train.pretrain import build_model, mae_inputs
+
+    cfg = small_cfg(pretext="mae", language=False, mask_ratio=0.75)
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    x = torch.randint(0, 256, (2, 3, 32, 32), dtype=torch.uint8)
+    _, _, texts, hidden = mae_inputs(x, x, 0.75, model.config.patch_size, torch.Generator().manual_seed(1))
+
+    def predict(img):
+        td = make_batch(img, img, texts, hidden)
+        td.set(keys.START_HIDDEN, hidden)
+        with torch.no_grad():
+            return model(td).get(keys.GOAL_PATCH_PRED)
+
+    p = model.config.patch_size
+    grid_w = 32 // p
+    h_idx, v_idx = int(hidden[0].nonzero()[0]), int((~hidden[0]).nonzero()[0])
+    changed_hidden, changed_visible = x.clone(), x.clone()
+    for img, idx in ((changed_hidden, h_idx), (changed_visible, v_idx)):
+        r, c = divmod(idx, grid_w)
+        img[0, :, r * p:(r + 1) * p, c * p:(c + 1) * p] = 255 - img[0, :, r * p:(r + 1) * p, c * p:(c + 1) * p]
+    base = predict(x)
+    assert torch.allclose(predict(changed_hidden), base, atol=1e-6)
+    assert not torch.allclose(predict(changed_visible)[0], base[0], atol=1e-4)
+
+    summary = pretrain(small_cfg(pretext="mae", language=False, mask_ratio=0.75, steps=40, eval_every=40,
+                                 viz_every=40, save_every=40, base_lr=3e-3), pairs, tmp_path / "mae")
+    ls = losses(tmp_path / "mae")
+    assert summary["finished"] and sum(ls[k] for k in range(31, 41)) < 0.85 * sum(ls[k] for k in range(1, 11))
+
+
+def test_mae_config_refuses_what_would_leak_or_read_language():
+    with pytest.raises(ValueError, match="pretext: expected one of"):
+        small_cfg(pretext="bert")
+    with pytest.raises(ValueError, match="language=False"):
+        small_cfg(pretext="mae")
+    with pytest.raises(ValueError, match="goal_residual"):
+        small_cfg(pretext="mae", language=False, model_overrides={"goal_residual": True})

@@ -49,6 +49,7 @@ from lavaman_rl.core.schedules import warmup_cosine
 from lavaman_rl.data.pairs import MixtureSampler, PairDataset, collate_pairs, make_batch, resized_copy
 from lavaman_rl.instructions import instructions_of
 from lavaman_rl.modules import changed_patches, make_lavaman, sample_mask, save_lavaman
+from lavaman_rl.modules.vit import grid_of
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
 from lavaman_rl.core.checkpoint import (
     checkpoint_at, checkpoint_step, latest_checkpoint, load_checkpoint, save_checkpoint,
@@ -71,6 +72,11 @@ class PretrainConfig:
     asymmetric_mask: bool = True  # False: the start image is masked too (with start_mask_ratio)
     start_mask_ratio: float = 0.75  # used only when asymmetric_mask is False (< 1: the start needs visible patches)
     language: bool = True  # False: every instruction is the empty string (the "no-language model" baseline)
+    # "goal": predict the hidden goal patches from the start image and the instruction (LaVA-Man);
+    # "mae": a plain single-image masked autoencoder on the same images (the MVP / Voltron family without
+    # goal or language, ``mae_inputs``): each sample is its pair's start or goal image, the same patches
+    # hidden in both branches, instructions empty
+    pretext: str = "goal"
     # optimisation
     batch_size: int = 8  # per process
     base_lr: float = 1.5e-4
@@ -107,6 +113,15 @@ class PretrainConfig:
             raise ValueError(f"amp must be 'auto', 'bf16' or 'fp32', got {self.amp!r}")
         if self.steps < 1 or self.batch_size < 1:
             raise ValueError("steps and batch_size must be >= 1")
+        if self.pretext not in PRETEXTS:
+            raise ValueError(f"pretext: expected one of {PRETEXTS}, got {self.pretext!r}")
+        if self.pretext == "mae" and (self.language or not self.asymmetric_mask):
+            raise ValueError("pretext='mae' reads no instruction and masks both branches alike: it needs "
+                             f"language=False and asymmetric_mask=True, got language={self.language}, "
+                             f"asymmetric_mask={self.asymmetric_mask}")
+        if self.pretext == "mae" and self.model_overrides.get("goal_residual"):
+            raise ValueError("pretext='mae' with model_overrides.goal_residual=True: the residual head adds the "
+                             "whole start image, hidden patches included, so the target would be copied")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -126,15 +141,38 @@ def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     return [{"params": decay, "weight_decay": weight_decay}, {"params": plain, "weight_decay": 0.0}]
 
 
+PRETEXTS = ("goal", "mae")
+
+
+def mae_inputs(start: torch.Tensor, goal: torch.Tensor, mask_ratio: float, patch: int,
+               generator: torch.Generator, rule: str = "round") -> tuple[torch.Tensor, torch.Tensor, list[str], torch.Tensor]:
+    """Single-image masked-autoencoder inputs from a pair batch (uint8 ``[B, 3, H, W]`` each): per sample
+    its start or its goal image ``x`` (a fair coin from ``generator``), returned as ``(x, x, [""] * B,
+    hidden)`` with ``hidden`` bool ``[B, N]`` hiding ``mask_ratio`` of the patches. Used as both the goal
+    mask and the start mask, it leaves the decoder only ``x``'s visible patches to reconstruct the rest
+    from."""
+    b = start.shape[0]
+    take_goal = (torch.rand(b, generator=generator) < 0.5).to(start.device)
+    x = torch.where(take_goal[:, None, None, None], goal, start)
+    gh, gw = grid_of(x, patch, "image")
+    hidden = sample_mask(b, gh * gw, mask_ratio, generator, device=x.device, rule=rule)
+    return x, x, [""] * b, hidden
+
+
 class PretextLoss(torch.nn.Module):
-    """``forward(start, goal, instructions) -> loss``: tensors in, tensor out, so DDP can wrap it."""
+    """``forward(start, goal, instructions[, goal_mask, start_mask]) -> loss``: tensors in, tensor out, so
+    DDP can wrap it. Masks (bool ``[B, N]``, True = hidden) left None are drawn by the model's masker."""
 
     def __init__(self, model):
         super().__init__()
         self.model = model
 
-    def forward(self, start: torch.Tensor, goal: torch.Tensor, instructions: list[str]) -> torch.Tensor:
-        return self.model.loss(make_batch(start, goal, instructions))
+    def forward(self, start: torch.Tensor, goal: torch.Tensor, instructions: list[str],
+                goal_mask: torch.Tensor | None = None, start_mask: torch.Tensor | None = None) -> torch.Tensor:
+        td = make_batch(start, goal, instructions, goal_mask)
+        if start_mask is not None:
+            td.set(keys.START_HIDDEN, start_mask)
+        return self.model.loss(td)
 
 
 @dataclass
@@ -213,11 +251,14 @@ def _all_mean(x: torch.Tensor, d: DistInfo) -> float:
 
 @torch.no_grad()
 def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, device, amp_dtype,
-                 language: bool = True) -> dict:
+                 language: bool = True, pretext: str = "goal") -> dict:
     """On the first ``n_batches`` held-out batches with seeded masks: ``heldout_loss`` (the training
     loss), ``heldout_mse`` (plain masked-patch MSE) and ``heldout_changed_mse`` with its copy-start
     reference ``heldout_changed_copy_start`` (MSE over hidden patches that truly change).
-    ``language=False`` gives the model empty instructions (as a no-language run was trained)."""
+    ``language=False`` gives the model empty instructions (as a no-language run was trained);
+    ``pretext="mae"`` scores the masked autoencoder's task instead: each held-out start image rebuilt from
+    its visible patches (the same patches hidden in both branches; no patch changes, so the changed-patch
+    entries are 0)."""
     was = model.training
     model.eval()
     head = model.head
@@ -225,9 +266,14 @@ def heldout_loss(model, ds: PairDataset, batch: int, n_batches: int, seed: int, 
     n = hidden_n = changed_n = 0
     for b, mask in iterate_batches(model, ds, batch, n_batches, seed, device):
         start, goal = b[keys.OBS_IMAGE], b[keys.GOAL_IMAGE]
+        if pretext == "mae":
+            goal, language = start, False
         with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
             texts = instructions_of(b) if language else [""] * mask.shape[0]
-            td = model(make_batch(start, goal, texts, mask))
+            inputs = make_batch(start, goal, texts, mask)
+            if pretext == "mae":
+                inputs.set(keys.START_HIDDEN, mask)
+            td = model(inputs)
         target = head.target(goal)
         err = patch_errors(td.get(keys.GOAL_PATCH_PRED), target)
         changed = changed_patches(start, goal, model.config.patch_size, head.change_threshold) & mask
@@ -413,8 +459,14 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
             t0 = time.perf_counter()
             start, goal = b[keys.OBS_IMAGE].to(d.device), b[keys.GOAL_IMAGE].to(d.device)
             texts = instructions_of(b) if cfg.language else [""] * start.shape[0]
+            masks = ()
+            if cfg.pretext == "mae":  # the step's own generator: the same images and masks after a resume
+                gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
+                start, goal, texts, hidden = mae_inputs(start, goal, cfg.mask_ratio, model.config.patch_size, gen,
+                                                        model.config.mask_rule)
+                masks = (hidden, hidden)
             with torch.autocast(d.device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
-                loss = loss_mod(start, goal, texts)
+                loss = loss_mod(start, goal, texts, *masks)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else float("inf"))
@@ -437,7 +489,7 @@ def pretrain(cfg: PretrainConfig, pairs_root: str | os.PathLike, out_dir: str | 
             if step % cfg.eval_every == 0 or step == stop:
                 if d.main and len(data.heldout):
                     vl = heldout_loss(model, data.heldout_eval, cfg.batch_size, cfg.eval_batches, cfg.seed, d.device,
-                                      amp_dtype, cfg.language)
+                                      amp_dtype, cfg.language, cfg.pretext)
                     metrics_f.log({"step": step, **vl})
                     rr_log.step(step)
                     rr_log.scalar("loss/heldout", vl["heldout_loss"])
