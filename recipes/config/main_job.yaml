@@ -43,6 +43,7 @@ pretrain:                      # the short pretraining of the `lavaman` row (net
 finetune:
   steps: 360
   warmup_steps: 30
+  map_stride: 2                # half-resolution affordance maps, as the lift study (docs/tabletop_finetune.md, "Half-resolution maps")
   save_every: 120              # 3 checkpoints to choose from on val seeds
 eval:
   n_val: 30                    # val seeds per task per checkpoint
