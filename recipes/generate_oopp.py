@@ -107,8 +107,6 @@ def main(cfg: DictConfig) -> None:
     print(OmegaConf.to_yaml(cfg))
     out = Path(cfg.out).absolute()  # tasks may run in other processes and on other nodes
     out.mkdir(parents=True, exist_ok=True)
-    if cfg.library:
-        os.environ["LAVAMAN_OOPP_LIBRARY"] = str(cfg.library)
     from lavaman_rl.envs.oopp.library import load_library
 
     load_library(cfg.library or None)  # build the cache once before workers start

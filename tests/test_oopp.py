@@ -109,6 +109,25 @@ def test_importer_decimates_filters_and_skips_broken(tmp_path, cache):
 
 
 # ------------------------------------------------------------------------------------ library
+def test_an_env_given_a_library_builds_its_scenes_from_it(tmp_path, lib):
+    """``TabletopEnv(library=manifest)`` draws every object from that manifest, in this process and
+    without any environment variable; the default env still draws from the embedded library."""
+    from lavaman_rl.envs.oopp.library import Library
+    from lavaman_rl.envs.tabletop import TabletopEnv
+
+    keep = sorted(lib.classes("train"))[:3]  # a library of three train classes
+    sub = Library([i for i in lib.instances if i.cls in keep], lib.root, lib.meta)
+    sub.save(tmp_path / "manifest.json")
+    env = TabletopEnv("packing-objects-seq", split="train", library=str(tmp_path / "manifest.json"))
+    assert {i.cls for i in env.task.object_pool()} == set(keep)
+    env.set_seed(0)
+    env.reset()
+    assert env.task.goals  # a scene built from the three classes
+    default = TabletopEnv("packing-objects-seq", split="train")
+    assert {i.cls for i in default.task.object_pool()} == set(lib.classes("train")) != set(keep)
+    env.close(), default.close()
+
+
 def test_default_library_contents(lib):
     from lavaman_rl.envs.oopp.procedural import GROUPS
 

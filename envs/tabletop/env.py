@@ -40,7 +40,8 @@ _HIGH = torch.tensor([BOUNDS[0, 1], BOUNDS[1, 1], np.pi], dtype=torch.float32)
 
 class TabletopEnv(EnvBase):
     """A tabletop task (``task`` in ``TASKS``) for ``split`` ("train" | "val" | "test") and
-    ``mode`` (the task's variant: "seen" | "unseen" | "full" colours/objects).
+    ``mode`` (the task's variant: "seen" | "unseen" | "full" colours/objects); ``library``: the manifest
+    of an imported OOPP object library for the packing-objects tasks (None: the embedded one).
 
     ``env.set_seed(s)`` makes the next reset build scene ``s`` (then ``s+1``, ...; ``episode_seed``), so
     the same seed gives a bit-identical first observation and the same oracle demonstration.
@@ -48,11 +49,11 @@ class TabletopEnv(EnvBase):
     """
 
     def __init__(self, task: str = "put-block-in-bowl", split: str = "train", mode: str = "seen",
-                 device: str | torch.device = "cpu", strict_replace: bool = False):
+                 device: str | torch.device = "cpu", strict_replace: bool = False, library: str | None = None):
         if task not in TASKS:
             raise ValueError(f"task: unknown task {task!r}; known tasks: {sorted(TASKS)}")
         self.task_name, self.split, self.mode = task, split, mode
-        self.task = TASKS[task](split=split, mode=mode, strict_replace=strict_replace)
+        self.task = TASKS[task](split=split, mode=mode, strict_replace=strict_replace, library=library)
         super().__init__(device=device, batch_size=[])
         self.world = World()
         self._next_seed = int(np.random.SeedSequence().entropy % (2**31))

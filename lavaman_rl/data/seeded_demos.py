@@ -83,11 +83,9 @@ def store_seeds(root: str | os.PathLike, seeds: Sequence[int], make_env: Callabl
 # ------------------------------------------------------------------------------------- tabletop
 def tabletop_env(task: str, split: str, mode: str = "seen", library: str | None = None):
     """A ``TabletopEnv``; ``library``: the OOPP object library manifest (None: the embedded one)."""
-    if library:
-        os.environ["LAVAMAN_OOPP_LIBRARY"] = str(library)
     from lavaman_rl.envs.tabletop import TabletopEnv
 
-    return TabletopEnv(task=task, split=split, mode=mode)
+    return TabletopEnv(task=task, split=split, mode=mode, library=library or None)
 
 
 def oracle_rollout(env, seed: int):

@@ -91,13 +91,15 @@ class Task(ABC):
     time_step = 1.0 / 240.0  # physics time step (s)
     variants = ("seen", "unseen", "full")
 
-    def __init__(self, split: str = "train", mode: str = "seen", strict_replace: bool = False):
+    def __init__(self, split: str = "train", mode: str = "seen", strict_replace: bool = False,
+                 library: str | None = None):
         if split not in ("train", "val", "test"):
             raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
         if mode not in self.variants:
             raise ValueError(f"mode: task {self.name!r} expects one of {self.variants}, got {mode!r}")
         self.split, self.mode = split, mode
         self.strict_replace = bool(strict_replace)
+        self.library = None if library is None else str(library)  # OOPP object library manifest; None: the embedded one
         self.goals: list[Goal] = []
         self.lang_goals: list[str] = []
 

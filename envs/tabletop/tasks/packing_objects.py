@@ -12,13 +12,12 @@ held-out classes (``inter``); the plain tasks keep ``train`` objects.
 ("pack the {obj} in the brown box"); *seen* uses train classes throughout, *unseen* tests on the
 held-out classes (paper Table 6 lists, mapped onto the library).
 
-The library is the default embedded one, or the manifest named by ``$LAVAMAN_OOPP_LIBRARY``.
+The library is the default embedded one, or the manifest the task is given (``TabletopEnv(library=...)``).
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
@@ -32,12 +31,11 @@ from .registry import register
 _LIBRARY = {}
 
 
-def library():
-    """The object library (loaded once per process)."""
-    key = os.environ.get("LAVAMAN_OOPP_LIBRARY", "default")
-    if key not in _LIBRARY:
-        _LIBRARY[key] = load_library(None if key == "default" else key)
-    return _LIBRARY[key]
+def library(manifest: str | None = None):
+    """The object library of ``manifest`` (None: the embedded one), loaded once per process."""
+    if manifest not in _LIBRARY:
+        _LIBRARY[manifest] = load_library(manifest)
+    return _LIBRARY[manifest]
 
 
 def _wrap_half_turn(a: float) -> float:
@@ -59,7 +57,7 @@ class PackingObjects(Task):
     # -- object pools -------------------------------------------------------------------------------
     def object_pool(self):
         """Instances the scene draws from (library split depends on task pool and env split)."""
-        lib = library()
+        lib = library(self.library)
         split = "train" if (self.split == "train" or self.pool == "seen") else self.pool
         insts = lib.select(split=split)
         if len({i.cls for i in insts}) < 2:
@@ -97,7 +95,7 @@ class PackingObjects(Task):
             return None
         taken.append((xy, half))
         z = 0.5 * max(inst.size) * scale + 0.01
-        return spawn(world, library(), inst, scale, (xy[0], xy[1], z), float(rng.uniform(0, 2 * np.pi)),
+        return spawn(world, library(self.library), inst, scale, (xy[0], xy[1], z), float(rng.uniform(0, 2 * np.pi)),
                      self.tilt, rng)
 
     def _container(self, world, rng, taken):
