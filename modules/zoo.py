@@ -15,6 +15,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHIPPED: dict[str, str] = {
     "tiny-tabletop": "docs/model_card_tiny_tabletop.md",
     "tiny-tabletop-no-language": "docs/model_card_tiny_tabletop_no_language.md",
+    "tiny-tabletop-mae": "docs/model_card_tiny_tabletop_mae.md",
 }
 
 

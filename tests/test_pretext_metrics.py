@@ -158,3 +158,19 @@ def test_shipped_weights_load_by_name_and_imagine(tmp_path, name):
     assert res["n_pairs_with_change"] >= 10
     assert res["changed_model_mse"] < res["changed_copy_start_mse"]
     assert res["loc_model"] > res["loc_chance"]
+
+
+def test_shipped_mae_weights_rebuild_hidden_patches(tmp_path):
+    """``tiny-tabletop-mae`` (the plain single-image MAE row) rebuilds the hidden 75 % of held-out
+    start images from their visible patches better than filling every hidden patch with the mean
+    visible patch, and the metric separates it from the same network randomly initialised."""
+    from lavaman_rl.data.sim_pairs import generate_sim_pairs
+    from lavaman_rl.modules import load_lavaman, random_like
+
+    generate_sim_pairs(tmp_path / "pairs", tmp_path / "demos", {"put-block-in-bowl": 6}, seed=100000, split="val",
+                       purpose="pretext_heldout")
+    mae = load_lavaman("tiny-tabletop-mae").eval()
+    ds = PairDataset(tmp_path / "pairs", image_size=tuple(mae.config.image_size))
+    res = pretext.mae_reconstruction(mae, ds)
+    assert res["n_images"] == len(ds) >= 6 and res["gain"] > 0.2, res
+    assert pretext.mae_reconstruction(random_like(mae, 0), ds)["gain"] < res["gain"] - 0.2

@@ -325,3 +325,30 @@ def _grid_rerun(rows, patch: int, path: Path, res: dict) -> None:
             log.image(f"pairs/{i}/change_pred", change.expand(3, -1, -1))
             log.text(f"pairs/{i}/instruction", text)
         log_metrics(log, res)
+
+
+@torch.no_grad()
+def mae_reconstruction(model, ds: PairDataset, ratio: float = 0.75, batch: int = 32, seed: int = 0) -> dict:
+    """A masked autoencoder's (``pretrain.pretext=mae``) reconstruction of ``ds``'s start images with
+    ``ratio`` of the patches hidden in both branches (seeded masks): ``{n_images, ratio, mae_mse,
+    fill_mse, gain}``, the MSE over hidden patches in the goal head's target space of the model's
+    reconstruction and of filling every hidden patch with the image's mean visible patch, and
+    ``gain = 1 - mae_mse / fill_mse``."""
+    g = torch.Generator().manual_seed(seed)
+    mae = fill = 0.0
+    hidden_n = 0
+    p = model.config.patch_size
+    for i0 in range(0, len(ds), batch):
+        x = torch.stack([ds[i][keys.OBS_IMAGE] for i in range(i0, min(len(ds), i0 + batch))])
+        hidden = sample_mask(x.shape[0], (x.shape[-2] // p) * (x.shape[-1] // p), ratio, g)
+        td = make_batch(x, x, [""] * x.shape[0], hidden)
+        td.set(keys.START_HIDDEN, hidden)
+        pred = model(td).get(keys.GOAL_PATCH_PRED)
+        target = model.head.target(x)
+        visible = (~hidden)[..., None]
+        mean_visible = (target * visible).sum(1, keepdim=True) / visible.sum(1, keepdim=True)
+        mae += float((patch_errors(pred, target) * hidden).sum())
+        fill += float((patch_errors(mean_visible.expand_as(target), target) * hidden).sum())
+        hidden_n += int(hidden.sum())
+    return {"n_images": len(ds), "ratio": ratio, "mae_mse": mae / hidden_n, "fill_mse": fill / hidden_n,
+            "gain": 1.0 - mae / fill}
