@@ -97,7 +97,7 @@ def test_one_tiny_cell_on_the_real_pipeline_and_the_recipe(tmp_path):
     assert all(e["hit"] == (e["iou"] >= 0.25) for e in rec["expressions"])
     assert gt.run_cell(cell, **kw) == rec
     common = [sys.executable, str(ROOT / "recipes" / "reproduce.py"), "table=3a", f"records={tmp_path / 'records'}",
-              "~backbones.no_language",  # scratch (null) stays: its cell is left undone
+              "~backbones.no_language", "~backbones.mae",  # scratch (null) stays: its cell is left undone
               "grounding.seeds=1", "grounding.text_only=null",
               "grounding.data.train_scenes=3", "grounding.data.eval_scenes=3", "grounding.data.per_scene=2",
               "grounding.train.steps=6", "grounding.train.batch_size=4", "grounding.train.log_every=3"]

@@ -105,7 +105,7 @@ def test_recipe_aggregate_is_byte_identical_on_a_rerun(tmp_path):
     _table(tmp_path, {"shipped": 0.7, "scratch": 0.5}, settings=_recipe_settings())
     cmd = [sys.executable, str(ROOT / "recipes" / "reproduce.py"), "table=2", "action=aggregate", f"records={tmp_path}",
            "budgets=[{n_demos:10,runs:3,steps:2,save_every:1},{n_demos:100,runs:1,steps:4,save_every:2}]",
-           "backbones={shipped:null,scratch:null}", "~backbones.no_language"]
+           "backbones={shipped:null,scratch:null}", "~backbones.no_language", "~backbones.mae"]
     outs = []
     for _ in range(2):
         subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)

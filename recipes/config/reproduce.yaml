@@ -25,6 +25,7 @@ backbones:                     # row -> init: a shipped name, a save_lavaman dir
   shipped: tiny-tabletop
   no_language: tiny-tabletop-no-language   # pretrained on the same pairs with empty instructions
   scratch: null
+  mae: tiny-tabletop-mae       # a plain single-image masked autoencoder on the same images (no goal, no language)
 baseline: scratch
 budgets:                       # demonstrations per training task; run r trains on episodes r*n ... (r+1)*n - 1
   - {n_demos: 10, runs: 3, steps: 3600, save_every: 900}
