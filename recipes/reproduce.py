@@ -33,6 +33,13 @@ from lavaman_rl.train.configs import register_configs
 register_configs()
 
 
+def check_backbones(cfg: DictConfig) -> None:
+    """Every backbone of the config checked before any cell trains (a clear error naming a bad one)."""
+    for name, init in cfg.backbones.items():
+        if init is not None:
+            check_backbone_source(init, f"backbones.{name}")
+
+
 def table_cells(cfg: DictConfig, restrict: bool = True) -> list[reproduce.TableCell]:
     cells = reproduce.cells(str(cfg.table), OmegaConf.to_container(cfg.backbones), OmegaConf.to_container(cfg.budgets))
     return select_cells(cells, cfg.only) if restrict else cells
@@ -62,9 +69,7 @@ def print_status(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> None:
     work = Path(cfg.work)
     demos_root = Path(cfg.demos_root) if cfg.demos_root else work / "demos"
-    for name, init in cfg.backbones.items():  # every backbone checked before any cell trains
-        if init is not None:
-            check_backbone_source(init, f"backbones.{name}")
+    check_backbones(cfg)
     todo = [c for c in table_cells(cfg) if reproduce.read_record(cfg.records, c, **study_settings(cfg)) is None]
     if todo:
         from lavaman_rl.data.collect import collect_oracle_demos
@@ -100,17 +105,17 @@ def grounding(cfg: DictConfig) -> None:
     out = Path(cfg.records) / "table3a"
     cells = grounding_cells(cfg, restrict=False)
     if cfg.action == "run":
-        for name, init in cfg.backbones.items():
-            if init is not None:
-                check_backbone_source(init, f"backbones.{name}")
-        todo = [c for c in grounding_cells(cfg) if grounding_table.read_record(cfg.records, c, **grounding_settings(cfg)) is None]
-        kwargs = dict(records=str(cfg.records), work=str(Path(cfg.work) / "grounding"), **grounding_settings(cfg),
+        check_backbones(cfg)
+        settings = grounding_settings(cfg)
+        todo = [c for c in grounding_cells(cfg) if grounding_table.read_record(cfg.records, c, **settings) is None]
+        kwargs = dict(records=str(cfg.records), work=str(Path(cfg.work) / "grounding"), **settings,
                       workers=int(cfg.workers), threads=int(cfg.threads))
         for c in todo:  # one at a time: the scenes are rendered by the first, with `workers` processes
             rec = grounding_table.run_cell(c, **kwargs)
             print(f"table 3a {c.name}: Total {rec['accuracy']['Total']['acc']:.3f} ({rec['wall_s'] / 60:.1f} min)", flush=True)
     if cfg.action == "status":
-        recs = {c: grounding_table.read_record(cfg.records, c, **grounding_settings(cfg)) for c in cells}
+        settings = grounding_settings(cfg)
+        recs = {c: grounding_table.read_record(cfg.records, c, **settings) for c in cells}
         print("\n".join(lift_study.status_lines(study_status(cells, recs, lambda c: c.backbone), 1, "table 3a ")))
         return
     res = grounding_table.summarise(cells, cfg.records, cfg.baseline, **grounding_settings(cfg))
@@ -141,16 +146,15 @@ def kitchen(cfg: DictConfig) -> None:
     if cfg.action == "run":
         from lavaman_rl.data.kitchen_demos import generate_kitchen_demos
 
-        for name, init in cfg.backbones.items():
-            if init is not None:
-                check_backbone_source(init, f"backbones.{name}")
-        todo = [c for c in kitchen_cells(cfg) if kitchen_table.read_record(cfg.records, c, **kitchen_settings(cfg)) is None]
+        check_backbones(cfg)
+        settings = kitchen_settings(cfg)
+        todo = [c for c in kitchen_cells(cfg) if kitchen_table.read_record(cfg.records, c, **settings) is None]
         demos_root = Path(cfg.work) / "kitchen_demos"
         if todo:  # both views of every task's demonstrations, shared by every cell
             d = cfg.kitchen.demos
             generate_kitchen_demos(demos_root, tasks=sorted({c.task for c in todo}), per_task=int(d.per_task),
                                    seed=int(d.seed), noise=float(d.noise), executor=Executor(workers=max(int(cfg.workers), 1)))
-        kwargs = dict(records=str(cfg.records), demos_root=str(demos_root), **kitchen_settings(cfg), threads=int(cfg.threads))
+        kwargs = dict(records=str(cfg.records), demos_root=str(demos_root), **settings, threads=int(cfg.threads))
 
         def landed(i: int, rec: dict) -> None:
             print(f"table 3b {todo[i].name}: test {rec['score']:.1f} % (step {rec['checkpoint']}, "
@@ -159,7 +163,8 @@ def kitchen(cfg: DictConfig) -> None:
         run_tasks(kitchen_table.run_cell_with, [(c, kwargs) for c in todo], Executor(workers=max(int(cfg.workers), 1)),
                   desc="table 3b cells", on_result=landed)
     if cfg.action == "status":
-        recs = {c: kitchen_table.read_record(cfg.records, c, **kitchen_settings(cfg)) for c in cells}
+        settings = kitchen_settings(cfg)
+        recs = {c: kitchen_table.read_record(cfg.records, c, **settings) for c in cells}
         print("\n".join(lift_study.status_lines(study_status(cells, recs, lambda c: c.task), int(cfg.workers), "table 3b ")))
         return
     res = kitchen_table.summarise(cells, cfg.records, cfg.baseline, **kitchen_settings(cfg))
