@@ -10,9 +10,9 @@ tabletop fine-tuning.
 
 Every variant is the pretraining recipe's config (``pretrain.config`` composed with
 ``pretrain.overrides``) with one switch changed (``lavaman_rl.studies.ablations.fig6_variants``),
-its ``pretrain`` node a ``PretrainConfig`` (the recipe's ``pretrain_config``), trained by
-``lavaman_rl.train.pretrain.pretrain`` on the shared pair set in ``out/data`` (generated once by that
-recipe's ``simulator_pairs`` when ``data.pairs`` is null). Then its model is scored on the held-out
+its ``pretrain`` node a ``PretrainConfig``, trained by
+``lavaman_rl.train.pretrain.pretrain`` on the shared pair set in ``out/data`` (generated once by
+``lavaman_rl.data.sim_pairs.generate_pair_sets`` when ``data.pairs`` is null). Then its model is scored on the held-out
 pairs and fine-tuned per ``finetune.tasks`` (``lavaman_rl.studies.data_efficiency.run_cell``).
 Variants share ``out``: the jobs of a sweep take turns building the shared data (a file lock), each
 writes only ``out/variants/<name>`` and its fine-tuning cells, and ``aggregate_only=true`` collects them.
@@ -21,7 +21,6 @@ A rerun skips finished variants and resumes unfinished ones.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -31,34 +30,16 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.studies.ablations import (BASE, FinetuneSpec, PretextSpec, Study, Variant, aggregate, config_diff,
+from lavaman_rl.evaluate.pretext_metrics import PretextSpec
+from lavaman_rl.studies.ablations import (BASE, FinetuneSpec, Study, Variant, aggregate, config_diff,
                                            exclusive, fig6_variants, read_variant, run_variant, select_variants,
                                            switches, variant_config, write_outputs)
-from lavaman_rl.train.configs import register_configs
+from lavaman_rl.data.sim_pairs import generate_pair_sets
+from lavaman_rl.train.configs import compose_config, register_configs
 
 register_configs()  # the trainers' config schemas (lavaman_rl.train.configs)
 
 RECIPES = Path(__file__).resolve().parent
-
-
-def pretrain_recipe():
-    """The pretraining recipe module (``pretrain_config`` and ``simulator_pairs`` are reused from it)."""
-    spec = importlib.util.spec_from_file_location("pretrain_goal_image", RECIPES / "pretrain_goal_image.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def compose_pretrain(name: str, overrides: list[str]) -> DictConfig:
-    """The pretraining recipe's config ``name`` with Hydra ``overrides``, composed from this recipe's
-    config directory (inside the running Hydra app, or on its own)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    if GlobalHydra.instance().is_initialized():
-        return compose(name, overrides=overrides)
-    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base=None):
-        return compose(name, overrides=overrides)
 
 
 def study_variants(cfg: DictConfig, base: DictConfig) -> list:
@@ -67,7 +48,7 @@ def study_variants(cfg: DictConfig, base: DictConfig) -> list:
     return select_variants(every, list(cfg.variants) if cfg.variants is not None else None)
 
 
-def shared_data(cfg: DictConfig, base: DictConfig, out: Path, recipe) -> dict:
+def shared_data(cfg: DictConfig, base: DictConfig, out: Path) -> dict:
     """Build (under a lock, once per study) the training / held-out pairs and the fine-tuning demos.
     Returns ``{"pairs", "heldout", "extra_heldout"}`` as the pretraining recipe would use them."""
     with exclusive(out / ".data.lock"):
@@ -77,7 +58,7 @@ def shared_data(cfg: DictConfig, base: DictConfig, out: Path, recipe) -> dict:
             spec = OmegaConf.to_container(g, resolve=True)
             done = out / "data" / "ablations_data.json"
             if not (done.is_file() and json.loads(done.read_text()) == spec):
-                recipe.simulator_pairs(base, out)
+                generate_pair_sets(base.data.generate, out / "data")
                 atomic_write_text(done, json.dumps(spec, indent=1))
             pairs, heldout = out / "data" / "pairs_train", out / "data" / "pairs_heldout"
             if g.get("heldout_inter"):
@@ -143,7 +124,7 @@ def outputs(cfg: DictConfig, variants: list, out: Path) -> dict:
 def run(cfg: DictConfig) -> dict:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    base = compose_pretrain(cfg.pretrain.config, list(cfg.pretrain.overrides))
+    base = compose_config(RECIPES / "config", cfg.pretrain.config, list(cfg.pretrain.overrides))
     variants = study_variants(cfg, base)
     todo = select_variants(variants, [cfg.variant]) if cfg.variant is not None else variants
     if cfg.dry_run:
@@ -151,8 +132,7 @@ def run(cfg: DictConfig) -> dict:
         print(json.dumps(res["variants"], indent=1, default=str))
         return res
     if not cfg.aggregate_only:
-        recipe = pretrain_recipe()
-        data = shared_data(cfg, base, out, recipe)
+        data = shared_data(cfg, base, out)
         if cfg.data_only:
             return {k: str(v) for k, v in data.items()}
         from lavaman_rl.data.pairs import PairDataset
@@ -164,7 +144,7 @@ def run(cfg: DictConfig) -> dict:
             bar.set_postfix_str(v.name)
             vcfg = variant_config(base, v, sources, study.variant_dir(v.name) / "pretrain")
             atomic_write_text(study.variant_dir(v.name) / "recipe.yaml", OmegaConf.to_yaml(vcfg))
-            res = run_variant(v, recipe.pretrain_config(vcfg), study, resolved=switches(v, sources))
+            res = run_variant(v, OmegaConf.to_object(vcfg.pretrain), study, resolved=switches(v, sources))
             if res is None:
                 bar.write(f"{v.name}: pretraining stopped early (pretrain.stop_after); rerun to continue")
                 continue

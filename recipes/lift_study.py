@@ -19,11 +19,10 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.data.executors import Executor, run_tasks
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import lift_study
-from lavaman_rl.studies.replicates import read_record, run_group, select_cells, study_settings
+from lavaman_rl.studies.replicates import read_record, run_replicates, select_cells, study_settings
 from lavaman_rl.train.configs import register_configs
 
 register_configs()
@@ -62,26 +61,15 @@ def run(cfg: DictConfig) -> None:
         if init is not None:
             check_backbone_source(init, f"backbones.{name}")
     todo = [c for c in study_cells(cfg) if read_record(records, c, **study_settings(cfg)) is None]
-    if todo:
-        from lavaman_rl.data.collect import collect_oracle_demos
 
-        for task in dict.fromkeys(c.demo_task for c in todo):
-            n = max(c.first_episode + c.n_demos for c in todo if c.demo_task == task)
-            collect_oracle_demos(task, "train", n, demos_root / task, mode=cfg.mode)
-    groups: dict[str, list] = {}
-    for c in todo:
-        groups.setdefault(c.training, []).append(c)
-    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), **study_settings(cfg),
-              n_val=int(cfg.eval.n_val), n_test=int(cfg.eval.n_test),
-              mode=cfg.mode, threads=int(cfg.threads))
-    tasks = [(g, kw) for g in groups.values()]
-
-    def landed(i: int, recs: list[dict]) -> None:
-        for c, rec in zip(tasks[i][0], recs):
+    def landed(cells: list, recs: list[dict]) -> None:
+        for c, rec in zip(cells, recs):
             print(f"{c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})", flush=True)
         aggregate(cfg)
 
-    run_tasks(run_group, tasks, Executor(workers=max(int(cfg.workers), 1)), desc="cell groups", on_result=landed)
+    run_replicates(todo, records, work, demos_root, **study_settings(cfg), n_val=int(cfg.eval.n_val),
+                   n_test=int(cfg.eval.n_test), mode=cfg.mode, threads=int(cfg.threads), workers=int(cfg.workers),
+                   on_result=landed)
 
 
 @hydra.main(version_base=None, config_path="config", config_name="lift_study")

@@ -20,13 +20,10 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from lavaman_rl.atomic import atomic_write_text
-from lavaman_rl.data.executors import Executor
-from lavaman_rl.data.pairs import PairDataset
 from lavaman_rl.core.metrics_log import make_logger
 from lavaman_rl.train.configs import register_configs
 from lavaman_rl.train.pretrain import PretrainConfig, init_distributed, pretrain
-from lavaman_rl.data.sim_pairs import generate_sim_pairs
+from lavaman_rl.data.sim_pairs import generate_pair_sets
 
 register_configs()  # pretrain/base: the schema of the `pretrain` node
 
@@ -37,25 +34,10 @@ def pretrain_config(cfg: DictConfig) -> PretrainConfig:
 
 
 def simulator_pairs(cfg: DictConfig, out: Path) -> dict[str, Path]:
-    """Generate (or resume generating) the embedded pair sets under ``out/data``: ``pairs_train``
-    (train split), ``pairs_heldout`` (val split of the same tasks) and, when
-    ``data.generate.heldout_inter`` names tasks, ``pairs_heldout_inter`` (OOPP held-out classes).
-    Returns ``{set name: pair root}``."""
-    g = cfg.data.generate
-    sets = {"train": (g.train, g.seed, "train", "pretrain"),
-            "heldout": (g.heldout, g.heldout_seed, "val", "pretext_heldout")}
-    if g.get("heldout_inter"):
-        sets["heldout_inter"] = (g.heldout_inter, g.heldout_seed, "val", "pretext_heldout")
-    data = out / "data"
-    reports, roots = {}, {}
-    for name, (tasks, seed, split, purpose) in sets.items():
-        roots[name] = data / f"pairs_{name}"
-        reports[name] = generate_sim_pairs(roots[name], data / f"demos_{name}", OmegaConf.to_container(tasks, resolve=True),
-                                           seed=seed, split=split, purpose=purpose, executor=Executor.from_cfg(g),
-                                           seeds_per_task=int(g.get("seeds_per_task", 25)))
-    totals = {k: PairDataset(r).summary() for k, r in roots.items()}
-    atomic_write_text(data / "generation.json", json.dumps({"this_call": reports, "pairs_per_source": totals}, indent=1))
-    print(f"simulator pairs per source: {totals}")
+    """Generate (or resume generating) the embedded pair sets under ``out/data``
+    (``lavaman_rl.data.sim_pairs.generate_pair_sets`` of ``data.generate``). Returns ``{set name: pair root}``."""
+    roots = generate_pair_sets(cfg.data.generate, out / "data")
+    print(f"simulator pairs per source: {json.loads((out / 'data' / 'generation.json').read_text())['pairs_per_source']}")
     return roots
 
 

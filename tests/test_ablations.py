@@ -17,7 +17,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from lavaman_rl.data.pairs import MixtureSampler, PairDataset, PairWriter
+from conftest import write_square_pairs
+from lavaman_rl.data.pairs import MixtureSampler, PairDataset
 from lavaman_rl.studies.ablations import (AXES, BASE, OOPP_SOURCE, FinetuneSpec, Study, Variant,
                                            aggregate, config_diff, fig6_variants, markdown, plot_series,
                                            run_variant, select_variants, switches, variant_config, write_outputs)
@@ -37,23 +38,6 @@ def _module(name: str, path: Path):
 def _compose(name: str, overrides=(), hydra_config: bool = False):
     with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base=None):
         return compose(name, overrides=list(overrides), return_hydra_config=hydra_config)
-
-
-def _write_pairs(root: Path, n: int, seed: int, size=(160, 80)) -> None:
-    """``n`` pairs of a coloured square moving, alternately of source tabletop and oopp."""
-    rng = np.random.default_rng(seed)
-    colours = {"red": (220, 40, 40), "green": (40, 200, 60), "blue": (40, 60, 220)}
-    h, w = size
-    side = min(h, w) // 5
-    with PairWriter(root) as wr:
-        for i in range(n):
-            name, rgb = list(colours.items())[i % 3]
-            start = torch.full((3, h, w), 90, dtype=torch.uint8)
-            goal = start.clone()
-            for img in (start, goal):
-                r, c = int(rng.integers(0, h - side)), int(rng.integers(0, w - side))
-                img[:, r:r + side, c:c + side] = torch.tensor(rgb, dtype=torch.uint8)[:, None, None]
-            wr.add(start, goal, f"move the {name} block", source=OOPP_SOURCE if i % 2 else "tabletop")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -92,7 +76,7 @@ def test_fig6_variants_each_change_exactly_their_switch_of_the_pretraining_recip
 
 
 def test_no_oopp_variant_never_draws_an_oopp_pair(tmp_path):
-    _write_pairs(tmp_path / "pairs", 12, 0, size=(16, 16))
+    write_square_pairs(tmp_path / "pairs", 12, 0, size=(16, 16))
     ds = PairDataset(tmp_path / "pairs")
     (no_oopp,) = select_variants(fig6_variants(), ["no_oopp"])
     weights = switches(no_oopp, ds.summary())["pretrain.source_weights"]
@@ -301,8 +285,8 @@ def test_local_multirun_gives_each_job_its_own_out(tmp_path):
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_two_variants_end_to_end_sweep_aggregate_and_resume(tmp_path):
-    _write_pairs(tmp_path / "pairs", 16, 0)
-    _write_pairs(tmp_path / "heldout", 4, 1)
+    write_square_pairs(tmp_path / "pairs", 16, 0)
+    write_square_pairs(tmp_path / "heldout", 4, 1)
     out = tmp_path / "abl"
     common = [
         f"out={out}", "threads=1", "variants=[base,no_oopp]",

@@ -128,3 +128,32 @@ def generate_sim_pairs(pairs_root: str | os.PathLike, demo_root: str | os.PathLi
                      "skipped_steps": sum(r["skipped_steps"] for r in mine),
                      "unbuildable_seeds": sorted(s for r in mine for s in r["unbuildable_seeds"])}
     return out
+
+
+def generate_pair_sets(generate, data_dir: str | os.PathLike) -> dict[str, Path]:
+    """The pretraining recipe's pair sets under ``data_dir`` (generated, or resumed): ``pairs_train``
+    (episodes ``generate["train"]`` from seed ``generate["seed"]``, the pretraining range),
+    ``pairs_heldout`` (``generate["heldout"]`` from ``generate["heldout_seed"]``, the pretext held-out
+    range) and, when ``generate["heldout_inter"]`` names tasks, ``pairs_heldout_inter`` (OOPP held-out
+    classes). ``generate`` is the recipe's ``data.generate`` node (a dict or DictConfig, with the
+    executor settings of ``Executor.from_cfg``). Writes ``data_dir/generation.json`` (this call's
+    report and the pairs per source of every set); returns ``{set name: pair root}``."""
+    from omegaconf import OmegaConf
+
+    from lavaman_rl.data.pairs import PairDataset
+
+    g = OmegaConf.create(OmegaConf.to_container(generate, resolve=True) if OmegaConf.is_config(generate) else generate)
+    sets = {"train": (g.train, g.seed, "train", "pretrain"),
+            "heldout": (g.heldout, g.heldout_seed, "val", "pretext_heldout")}
+    if g.get("heldout_inter"):
+        sets["heldout_inter"] = (g.heldout_inter, g.heldout_seed, "val", "pretext_heldout")
+    data = Path(data_dir)
+    reports, roots = {}, {}
+    for name, (tasks, seed, split, purpose) in sets.items():
+        roots[name] = data / f"pairs_{name}"
+        reports[name] = generate_sim_pairs(roots[name], data / f"demos_{name}", OmegaConf.to_container(tasks, resolve=True),
+                                           seed=int(seed), split=split, purpose=purpose, executor=Executor.from_cfg(g),
+                                           seeds_per_task=int(g.get("seeds_per_task", 25)))
+    totals = {k: PairDataset(r).summary() for k, r in roots.items()}
+    atomic_write_text(data / "generation.json", json.dumps({"this_call": reports, "pairs_per_source": totals}, indent=1))
+    return roots

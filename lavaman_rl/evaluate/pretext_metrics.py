@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +57,24 @@ from lavaman_rl.atomic import atomic_write_text, save_figure
 from lavaman_rl.data.pairs import PairDataset, collate_pairs, make_batch
 from lavaman_rl.modules import CHANGE_THRESHOLD, changed_patches, sample_mask
 from lavaman_rl.viz.rerun_log import RerunLog, masked_image
+
+
+@dataclass
+class PretextSpec:
+    """One pretext evaluation for every model compared (config schema ``pretext/base``): the goal hidden
+    at one ratio, the start image whole, as fine-tuning sees it."""
+
+    mask_ratio: float = 0.95  # goal patches hidden, the same for every variant (the start image stays whole)
+    batch_size: int = 16
+    batches: int = 0  # 0: every held-out pair
+    seed: int = 0
+
+    def __post_init__(self):
+        if not 0.0 < float(self.mask_ratio) <= 1.0:
+            raise ValueError(f"pretext.mask_ratio: expected a value in (0, 1], got {self.mask_ratio}")
+        if int(self.batch_size) < 1 or int(self.batches) < 0:
+            raise ValueError(f"pretext: batch_size must be >= 1 and batches >= 0, got {self.batch_size}, {self.batches}")
+
 
 PREDICTIONS = ("model", "copy_start", "shuffled_instruction", "empty_instruction")
 # negative controls: predictions made from the start image alone, which cannot imagine the change; the

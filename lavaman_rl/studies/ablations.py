@@ -55,11 +55,12 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from lavaman_rl.atomic import read_json, save_figure
+from lavaman_rl.evaluate.pretext_metrics import PretextSpec
 from lavaman_rl.evaluate.tables import average_interval, format_score, lift, write_json, write_results
 
 __all__ = [
     "AXES", "BASE", "OOPP_SOURCE", "Variant", "fig6_variants", "select_variants", "switches", "variant_config",
-    "config_diff", "PretextSpec", "FinetuneSpec", "Study", "exclusive", "run_variant", "read_variant",
+    "config_diff", "check_run_dir", "score_pretext", "FinetuneSpec", "Study", "exclusive", "run_variant", "read_variant",
     "aggregate", "markdown", "plot_series", "plot", "write_outputs",
 ]
 
@@ -185,22 +186,6 @@ def config_diff(a, b) -> dict[str, tuple[Any, Any]]:
 
 
 @dataclass
-class PretextSpec:
-    """The pretext evaluation shared by every variant."""
-
-    mask_ratio: float = 0.95  # goal patches hidden, the same for every variant (the start image stays whole)
-    batch_size: int = 16
-    batches: int = 0  # 0: every held-out pair
-    seed: int = 0
-
-    def __post_init__(self):
-        if not 0.0 < float(self.mask_ratio) <= 1.0:
-            raise ValueError(f"pretext.mask_ratio: expected a value in (0, 1], got {self.mask_ratio}")
-        if int(self.batch_size) < 1 or int(self.batches) < 0:
-            raise ValueError(f"pretext: batch_size must be >= 1 and batches >= 0, got {self.batch_size}, {self.batches}")
-
-
-@dataclass
 class FinetuneSpec:
     """Tabletop fine-tuning shared by every variant: the same demos budget, steps, seed and episodes."""
 
@@ -264,19 +249,24 @@ def _json_plain(x):
     return json.loads(json.dumps(x, default=str))
 
 
+def check_run_dir(run_dir: Path, pcfg) -> None:
+    """A pretraining run directory trained with other settings than ``pcfg`` (apart from bookkeeping
+    fields such as ``stop_after`` or ``threads``) is a ``ValueError`` naming the difference."""
+    meta = Path(run_dir) / "run.json"
+    if meta.is_file():
+        have = read_json(meta, "pretraining run metadata").get("config", {})
+        diff = {k: v for k, v in config_diff(have, _json_plain(asdict(pcfg))).items() if k not in _BOOKKEEPING}
+        if diff:
+            raise ValueError(f"{run_dir}: pretrained with other settings {diff} (recorded, wanted); "
+                             f"use another `out` or remove the directory")
+
+
 def _pretrain_stage(pcfg, study: Study, run_dir: Path) -> dict | None:
     """Pretrain (resuming) in ``run_dir``; the finished run's summary, or None when this call stopped
     early (``stop_after``). A run directory trained with other settings is a ``ValueError``."""
     from lavaman_rl.train.pretrain import pretrain
 
-    want = _json_plain(asdict(pcfg))
-    meta = run_dir / "run.json"
-    if meta.is_file():
-        have = read_json(meta, "pretraining run metadata").get("config", {})
-        diff = {k: v for k, v in config_diff(have, want).items() if k not in _BOOKKEEPING}
-        if diff:
-            raise ValueError(f"{run_dir}: pretrained with other settings {diff} (recorded, wanted); "
-                             f"use another `out` or remove the directory")
+    check_run_dir(run_dir, pcfg)
     summary_path = run_dir / "summary.json"
     if summary_path.is_file():
         summary = read_json(summary_path, "pretraining summary")
@@ -297,23 +287,27 @@ def heldout_pairs(pcfg, study: Study):
 
 
 def _pretext_stage(pcfg, study: Study, model_dir: Path, out_dir: Path) -> dict:
-    """``evaluate_pretext`` of the model in ``model_dir`` at the study's common goal mask ratio, the
-    start image whole; reuses ``out_dir/results.json`` written with the same settings."""
+    """``score_pretext`` of the model in ``model_dir`` on the variant's held-out pairs."""
+    return score_pretext(model_dir, heldout_pairs(pcfg, study), study.pretext, out_dir)
+
+
+def score_pretext(init: str | os.PathLike, ds, spec: PretextSpec, out_dir: Path) -> dict:
+    """``evaluate_pretext`` of the backbone ``init`` (a shipped name or a ``save_lavaman`` directory) on
+    the pairs ``ds`` at ``spec``'s common goal mask ratio, the start image whole; reuses
+    ``out_dir/results.json`` written with the same settings."""
     import torch
 
     from lavaman_rl.evaluate.pretext_metrics import evaluate_pretext
     from lavaman_rl.modules import load_lavaman
 
-    spec = study.pretext
-    ds = heldout_pairs(pcfg, study)
     n = len(ds) if not spec.batches else min(len(ds), spec.batches * spec.batch_size)
-    res_path = out_dir / "results.json"
+    res_path = Path(out_dir) / "results.json"
     if res_path.is_file():
         old = read_json(res_path, "pretext results")
         if (old.get("n_pairs"), old.get("seed")) == (n, spec.seed) and math.isclose(old.get("mask_ratio", -1), spec.mask_ratio):
             return old
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    model = load_lavaman(model_dir).to(device)
+    model = load_lavaman(init).to(device)
     model.masker.mask_ratio = float(spec.mask_ratio)
     model.masker.mask_start_ratio = 0.0
     return evaluate_pretext(model, ds, out_dir, batch_size=spec.batch_size, n_batches=spec.batches or None,
@@ -397,12 +391,15 @@ def _rank_key(row: dict, by: str):
     return (row["pretext"].get(RANK_PRETEXT, float("-inf")),)
 
 
-def aggregate(results: dict[str, dict | None], variants: list[Variant], tasks: list[str]) -> dict:
+def aggregate(results: dict[str, dict | None], variants: list[Variant], tasks: list[str],
+              lifts: dict[str, dict] | None = None) -> dict:
     """The study's results from per-variant results (``{name: result or None}``, ``run_variant`` /
     ``read_variant``): per variant its pretext and fine-tuning scores and its lift over the base (the
     difference of the task-averaged test scores with a 95 % interval); per axis the variants in panel
     order and ranked best first, by the fine-tuning average when every finished variant of the axis
-    has one, else by the pretext ``changed_gain_vs_copy_start``."""
+    has one, else by the pretext ``changed_gain_vs_copy_start``. ``lifts`` (``{variant: {delta,
+    delta_interval, ...}}``, e.g. paired run-episode differences of replicated fine-tuning) replaces the
+    episode-bootstrap lift of a single fine-tuning per task."""
     base = results.get(BASE)
     rows = []
     for v in variants:
@@ -416,9 +413,9 @@ def aggregate(results: dict[str, dict | None], variants: list[Variant], tasks: l
             row["finetune"] = None if ft is None else {
                 "n_demos": ft["n_demos"], "average": ft["average"],
                 "tasks": {t: {k: val for k, val in c.items() if k != "episode_scores"} for t, c in ft["tasks"].items()}}
-            row["lift"] = None
+            row["lift"] = None if lifts is None else lifts.get(v.name)
             bft = base.get("finetune") if base is not None else None
-            if ft is not None and bft is not None and v.name != BASE and set(ft["tasks"]) == set(bft["tasks"]):
+            if lifts is None and ft is not None and bft is not None and v.name != BASE and set(ft["tasks"]) == set(bft["tasks"]):
                 ts = sorted(ft["tasks"])
                 row["lift"] = lift([ft["tasks"][t]["episode_scores"] for t in ts], [bft["tasks"][t]["episode_scores"] for t in ts])
             if base is not None and RANK_PRETEXT in r["pretext"] and RANK_PRETEXT in base["pretext"]:

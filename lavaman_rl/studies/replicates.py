@@ -35,7 +35,7 @@ from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.threads import set_threads
 
-__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "read_record_as", "run_replicate", "run_group", "select_cells", "study_settings", "study_status", "scores", "paired_runs"]
+__all__ = ["Replicate", "cell_config", "val_scores", "best_checkpoint", "record_path", "read_record", "read_checked_record", "read_record_as", "run_replicate", "run_group", "run_replicates", "select_cells", "study_settings", "study_status", "scores", "paired_runs"]
 
 RECORD_VERSION = 1
 
@@ -277,6 +277,32 @@ def run_group(group: list[Replicate], kwargs: dict) -> list[dict]:
     """``run_replicate(cell, **kwargs)`` for cells that share one fine-tuning, in order (the first trains,
     the others reuse its checkpoints): one task of a process pool (``lavaman_rl.data.executors.run_tasks``)."""
     return [run_replicate(c, **kwargs) for c in group]
+
+
+def run_replicates(todo: list[Replicate], records: str | os.PathLike, work: str | os.PathLike,
+                   demos_root: str | os.PathLike, train: dict, model: dict, n_val: int, n_test: int,
+                   mode: str | None = None, threads: int = 1, workers: int = 1, on_result=None) -> None:
+    """Every cell of ``todo`` (cells without a record): first the oracle demonstrations their runs need
+    (``demos_root/<demo task>``, collected or extended), then one pool task per shared fine-tuning
+    (``run_group``), ``workers`` at a time; ``on_result(cells, records)`` after each group lands."""
+    from lavaman_rl.data.collect import collect_oracle_demos
+    from lavaman_rl.data.executors import Executor, run_tasks
+
+    for task in dict.fromkeys(c.demo_task for c in todo):
+        n = max(c.first_episode + c.n_demos for c in todo if c.demo_task == task)
+        collect_oracle_demos(task, "train", n, Path(demos_root) / task, mode=mode)
+    groups: dict[str, list] = {}
+    for c in todo:
+        groups.setdefault(c.training, []).append(c)
+    kw = dict(records=str(records), work=str(work), demos_root=str(demos_root), train=train, model=model,
+              n_val=int(n_val), n_test=int(n_test), mode=mode, threads=int(threads))
+    jobs = [(g, kw) for g in groups.values()]
+
+    def landed(i: int, recs: list[dict]) -> None:
+        if on_result is not None:
+            on_result(jobs[i][0], recs)
+
+    run_tasks(run_group, jobs, Executor(workers=max(int(workers), 1)), desc="cell groups", on_result=landed)
 
 
 def scores(recs: dict[tuple[str, int], dict], tasks: list[str], runs: list[int]) -> np.ndarray:

@@ -10,6 +10,8 @@ group / name       dataclass                               used by (config node)
                                                            main_job (``finetune``), ablations
 ``bc/base``        :class:`~.bc.BCConfig`                  bc_franka_kitchen, bc_maniskill (``bc``)
 ``grounding/base`` :class:`~.grounding.GroundingConfig`    grounding_ocid (``train``)
+``pretext/base``   :class:`~lavaman_rl.evaluate.            ablations (``pretext``), reproduce (``fig6.pretext``)
+                   pretext_metrics.PretextSpec`
 =================  ======================================  ==============================================
 
 A recipe calls :func:`register_configs` before ``@hydra.main`` and names the node in its defaults list,
@@ -25,6 +27,7 @@ from __future__ import annotations
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
+from lavaman_rl.evaluate.pretext_metrics import PretextSpec
 from lavaman_rl.train.affordance import FinetuneConfig
 from lavaman_rl.train.bc import BCConfig
 from lavaman_rl.train.grounding import GroundingConfig
@@ -32,7 +35,8 @@ from lavaman_rl.train.pretrain import PretrainConfig
 
 __all__ = ["register_configs", "SCHEMAS"]
 
-SCHEMAS = {"pretrain": PretrainConfig, "finetune": FinetuneConfig, "bc": BCConfig, "grounding": GroundingConfig}
+SCHEMAS = {"pretrain": PretrainConfig, "finetune": FinetuneConfig, "bc": BCConfig, "grounding": GroundingConfig,
+           "pretext": PretextSpec}
 
 
 def register_configs() -> None:
@@ -43,3 +47,15 @@ def register_configs() -> None:
     for name, fn in (("floordiv", lambda a, b: int(a) // int(b)), ("max", lambda *xs: max(int(x) for x in xs))):
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)
+
+
+def compose_config(config_dir, name: str, overrides: list[str]):
+    """Recipe config ``name`` of ``config_dir`` composed with Hydra ``overrides`` (inside a running Hydra
+    app whose search path holds it, or on its own): one recipe reading another's config."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        return compose(name, overrides=list(overrides))
+    with initialize_config_dir(config_dir=str(config_dir), version_base=None):
+        return compose(name, overrides=list(overrides))

@@ -6,6 +6,7 @@
 #   python recipes/ablations.py aggregate_only=true               # results.json, table.md, ablations.png
 defaults:
   - finetune@finetune.train: base  # the schema of `finetune.train` (FinetuneConfig, lavaman_rl.train.configs)
+  - pretext@pretext: base       # the schema of `pretext` (PretextSpec: held-out pairs, goal mask 0.95 for every variant, start whole)
   - _self_
 out: runs/ablations             # shared by every variant: data/, demos/, variants/<name>/, finetune/, outputs
 variant: null                   # one variant name: run only it and skip the outputs (a sweep's job)
@@ -19,12 +20,6 @@ threads: null                   # torch threads for fine-tuning (null: torch's d
 pretrain:                       # every variant = the pretraining recipe's config + these overrides + its switch
   config: pretrain_goal_image   # recipes/config/pretrain_goal_image.yaml
   overrides: []                 # Hydra overrides, quoted: '["pretrain.steps=1000","pretrain_preset=b16"]'
-
-pretext:                        # held-out pairs, the same goal mask for every variant, the start image whole
-  mask_ratio: 0.95
-  batch_size: 16
-  batches: 0                    # 0: every held-out pair
-  seed: 0
 
 finetune:                       # the same demos budget, steps, seed and episodes for every variant
   tasks: [put-block-in-bowl]    # []: pretext metrics only

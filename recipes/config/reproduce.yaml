@@ -7,15 +7,17 @@
 #   python recipes/reproduce.py table=2 "only=['10demos/scratch/*']"   # a subset (fnmatch on <n>demos/<backbone>/run<r>)
 #   python recipes/reproduce.py table=3a                   # grounding (paper Table 3a), node `grounding` below
 #   python recipes/reproduce.py table=3b                   # Franka Kitchen (paper Table 3b), node `kitchen` below
+#   python recipes/reproduce.py table=fig6                 # pretraining ablations (paper Fig. 6), node `fig6` below
 defaults:
   - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
   - finetune@train: base       # the schema of `train` (FinetuneConfig)
   - grounding@grounding.train: base   # the schema of `grounding.train` (GroundingConfig: frozen backbone, 600 steps)
   - bc@kitchen.bc: base        # the schema of `kitchen.bc` (BCConfig: R3M's MLP, Adam 1e-3, batch 32)
+  - pretext@fig6.pretext: base # the schema of `fig6.pretext` (PretextSpec: goal mask 0.95 for every variant, start whole, every held-out pair)
   - _self_
   - override hydra/hydra_logging: disabled
   - override hydra/job_logging: disabled
-table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2) | 3a (grounding) | 3b (Franka Kitchen)
+table: "1"                     # 1 (Ravens, paper Table 1) | 2 (OOPP, paper Table 2) | 3a (grounding) | 3b (Franka Kitchen) | fig6
 action: run                    # run | status | aggregate
 records: docs/results/reproduce   # committed: records/table<k>/<n>demos/<backbone>/run<r>.json and the outputs
 work: runs/reproduce           # checkpoints, val caches, demos (never needed once a record is written)
@@ -60,6 +62,13 @@ kitchen:                       # table=3b (lavaman_rl.studies.kitchen_table): ro
   n_test: 50                   # test rollouts, read once (seeds 200000 + i)
   pool: mean                   # fused-token pooling of the frozen features
   scratch_like: tiny-tabletop  # the random-init row has this architecture
+fig6:                          # table=fig6 (lavaman_rl.studies.fig6_table): records fig6/pretrain/<variant>.json, fig6/weights/<variant>/, fig6/finetune/
+  pretrain_overrides: [pretrain_preset=tiny_tabletop]   # the base = recipes/config/pretrain_goal_image.yaml with these: the shipped weights' recipe
+  end_at: 8000                 # the step of the 12,000-step schedule the shipped weights were taken at; the checkpoint kept is the lowest held-out loss up to it
+  base: tiny-tabletop          # the base variant: that recipe's own weights (docs/model_card_tiny_tabletop.md), scored, not pretrained again
+  mask_ratios: [0.5, 0.75, 0.9, 0.95]   # panel (b); the base's own ratio is the base
+  finetune_config: lift_study  # fine-tuning cells: the lift study's protocol (recipes/config/lift_study.yaml); the base's cells are its records
+  finetune_overrides: []
 eval:
   n_val: 20                    # val seeds per task and checkpoint (selection on the average over the table's tasks)
   n_test: 100                  # test seeds per task, read once per cell (the paper's 100)

@@ -1,0 +1,259 @@
+"""Paper Fig. 6 in the reproduce protocol (``recipes/reproduce.py table=fig6``), as committed records.
+
+Which parts of the goal-image pretraining matter? Every variant of ``lavaman_rl.studies.ablations``
+(the pretraining recipe with one switch changed) is pretrained at the scale of the shipped weights
+(the ``tiny_tabletop`` preset: its pairs and its 12,000-step schedule, ended at step ``end_at``) and
+scored in two kinds of cell:
+
+- ``PretrainCell``: pretrain (``lavaman_rl.train.pretrain``, resumable inside ``work``), keep the
+  checkpoint with the lowest held-out pretext loss (the rule that chose the shipped weights), write
+  its weights to ``<records>/fig6/weights/<variant>/`` (committed: a later clone's fine-tuning cells
+  load them), and score it with the pretext metrics at one goal mask ratio for every variant, the
+  start image whole (``ablations.score_pretext``), on the held-out pairs and on the held-out OOPP
+  classes. The base is the shipped backbone itself (this recipe made it): its cell only scores it.
+- fine-tuning cells: the lift study's ``Replicate`` cells (same tasks, runs, demonstrations, steps,
+  selection and test seeds) from the variant's weights. The base's cells are the lift study's own
+  ``shipped`` records, read where that study keeps them (``base_records``); ``read_record`` refuses
+  them if the protocol differs.
+
+Records::
+
+    <records>/fig6/pretrain/<variant>.json                        a pretraining cell
+    <records>/fig6/weights/<variant>/{config.json,model.safetensors}   its chosen checkpoint
+    <records>/fig6/finetune/<n>demos/<variant>/<task>/run<r>.json    a fine-tuning cell (replicates)
+
+``summarise`` rebuilds Fig. 6 from the records alone: per variant the pretext metrics and the
+fine-tuning score over tasks and runs (rliable run-episode bootstrap), and each variant's paired
+difference from the base, in ``ablations.aggregate``'s layout (so ``ablations.markdown`` and
+``ablations.plot`` draw it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from lavaman_rl.atomic import read_json
+from lavaman_rl.evaluate.tables import write_json
+from lavaman_rl.studies import lift_study
+from lavaman_rl.evaluate.pretext_metrics import PretextSpec
+from lavaman_rl.studies.ablations import BASE, Variant, aggregate, check_run_dir, config_diff, score_pretext
+from lavaman_rl.studies.replicates import Replicate, read_record, study_status, weights_sha256
+
+__all__ = ["PretrainCell", "BASE_ROW", "pretrain_cells", "finetune_cells", "weights_dir", "pretrain_record_path",
+           "pretrain_settings", "read_pretrain_record", "read_finetune_record", "lowest_heldout_checkpoint",
+           "run_pretrain_cell", "run_pretrain_cell_with", "status", "summarise"]
+
+RECORD_VERSION = 1
+BASE_ROW = "shipped"  # the base variant's backbone name in the lift study's records
+# PretrainConfig fields that change neither the data, the model nor the optimisation
+BOOKKEEPING = {"log_every", "eval_every", "viz_every", "save_every", "keep_last", "stop_after", "eval_batches",
+               "threads", "num_workers", "device", "final_eval"}
+
+
+@dataclass(frozen=True)
+class PretrainCell:
+    """One variant's pretraining and pretext scores."""
+
+    variant: str
+    init: str | None = None  # the base: the shipped weights it scores; None: pretrained by the cell
+
+    @property
+    def name(self) -> str:
+        return f"pretrain/{self.variant}"
+
+
+def pretrain_cells(variants: list[Variant], base_init: str) -> list[PretrainCell]:
+    return [PretrainCell(v.name, base_init if v.name == BASE else None) for v in variants]
+
+
+def weights_dir(records: str | os.PathLike, variant: str) -> Path:
+    return Path(records) / "fig6" / "weights" / variant
+
+
+def pretrain_record_path(records: str | os.PathLike, cell: PretrainCell) -> Path:
+    return Path(records) / "fig6" / f"{cell.name}.json"
+
+
+def finetune_cells(variants: list[Variant], records: str | os.PathLike, base_init: str, tasks: list[str],
+                   demo_task: dict, runs: int, n_demos: int, steps: int, save_every: int) -> list[Replicate]:
+    """The lift study's cells (run-major) with one backbone per variant: the base as ``BASE_ROW`` with
+    ``base_init``, every other variant from its committed weights."""
+    inits = {(BASE_ROW if v.name == BASE else v.name): (base_init if v.name == BASE else str(weights_dir(records, v.name)))
+             for v in variants}
+    return lift_study.cells(inits, tasks, demo_task, runs, n_demos, steps, save_every)
+
+
+def variant_of(cell: Replicate) -> str:
+    return BASE if cell.backbone == BASE_ROW else cell.backbone
+
+
+def finetune_root(records: str | os.PathLike, base_records: str | os.PathLike, cell: Replicate) -> Path:
+    """Where a fine-tuning cell's record lives: the lift study's for the base, ``records/fig6/finetune`` else."""
+    return Path(base_records) if cell.backbone == BASE_ROW else Path(records) / "fig6" / "finetune"
+
+
+def read_finetune_record(records, base_records, cell: Replicate, train: dict | None = None,
+                         model: dict | None = None) -> dict | None:
+    return read_record(finetune_root(records, base_records, cell), cell, train, model)
+
+
+def pretrain_settings(pcfg, end_at: int, pretext: PretextSpec, generate: dict) -> dict:
+    """What a pretraining record was measured with: the ``PretrainConfig`` (without bookkeeping fields),
+    the step the schedule ends at, the common pretext evaluation and the pair sets' generation spec."""
+    pre = {k: v for k, v in json.loads(json.dumps(asdict(pcfg), default=str)).items() if k not in BOOKKEEPING}
+    return json.loads(json.dumps({"pretrain": pre, "end_at": int(end_at), "pretext": asdict(pretext),
+                                  "generate": generate}, default=str))
+
+
+def read_pretrain_record(records, cell: PretrainCell, settings: dict | None = None) -> dict | None:
+    """The cell's record (None when absent), checked against the cell, the SHA-256 of the weights it
+    wrote or scored and (when given) the settings; a mismatch is an error naming the difference."""
+    path = pretrain_record_path(records, cell)
+    rec = read_json(path, "fig6 pretraining record", missing=None)
+    if rec is None:
+        return None
+    if rec["cell"] != asdict(cell):
+        raise ValueError(f"{path}: recorded for {rec['cell']}, the study now asks for {asdict(cell)}")
+    if settings is not None and rec["settings"] != settings:
+        diff = config_diff(rec["settings"], settings)
+        raise ValueError(f"{path}: recorded with other settings (recorded, now): {diff}; move the old record and "
+                         f"weights away or restore the configuration")
+    init = cell.init if cell.init is not None else str(weights_dir(records, cell.variant))
+    if rec["weights"]["sha256"] != weights_sha256(init):
+        raise ValueError(f"{path}: recorded for weights {rec['weights']['sha256']}, but {init} holds other weights")
+    return rec
+
+
+def lowest_heldout_checkpoint(run_dir: Path, end_at: int) -> tuple[int, dict[int, float]]:
+    """``(step, {step: held-out loss})``: among the checkpoints up to ``end_at`` that have a held-out
+    loss in ``metrics.jsonl``, the one with the lowest loss (the later on ties)."""
+    from lavaman_rl.core.checkpoint import list_checkpoints
+    from lavaman_rl.core.metrics_log import read_metrics
+
+    losses = {int(r["step"]): float(r["heldout_loss"]) for r in read_metrics(run_dir / "metrics.jsonl")
+              if "heldout_loss" in r and int(r["step"]) <= end_at}
+    saved = {int(p.name[5:]) for p in list_checkpoints(run_dir / "checkpoints")}
+    have = {s: v for s, v in losses.items() if s in saved}
+    if not have:
+        raise RuntimeError(f"{run_dir}: no checkpoint up to step {end_at} has a held-out loss")
+    return min(have, key=lambda s: (have[s], -s)), dict(sorted(losses.items()))
+
+
+def export_weights(ckpt: Path, dst: Path) -> None:
+    """``config.json`` and ``model.safetensors`` of checkpoint ``ckpt`` into ``dst`` (written next to
+    it, then renamed: a crash leaves the old directory or the new one)."""
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in ("config.json", "model.safetensors"):
+        shutil.copy2(ckpt / f, tmp / f)
+    shutil.rmtree(dst, ignore_errors=True)
+    tmp.rename(dst)
+
+
+def run_pretrain_cell(cell: PretrainCell, records: str, work: str, pcfg, pair_roots: dict[str, str], end_at: int,
+                      pretext: dict, generate: dict, threads: int = 1, switches: dict | None = None) -> dict:
+    """Pretrain the cell's variant (``pcfg``: its ``PretrainConfig``) to step ``end_at`` of its schedule
+    in ``work/variants/<variant>/pretrain`` (resuming), export the checkpoint with the lowest held-out
+    loss, score it (or, for the base, the shipped weights) with the pretext metrics on every held-out
+    set of ``pair_roots`` (``heldout``, ``heldout_inter``), write and return the record. A cell with a
+    record of the same settings is read back."""
+    from lavaman_rl.core.precision import machine_info
+    from lavaman_rl.data.pairs import PairDataset
+    from lavaman_rl.threads import set_threads
+    from lavaman_rl.train.pretrain import pretrain
+
+    spec = PretextSpec(**pretext)
+    settings = pretrain_settings(pcfg, end_at, spec, generate)
+    if (rec := read_pretrain_record(records, cell, settings)) is not None:
+        return rec
+    set_threads(int(threads))
+    vdir = Path(work) / "variants" / cell.variant
+    wall, chosen, precision = {}, {}, "fp32"  # the pretext evaluation runs in fp32
+    if cell.init is None:
+        run_dir = vdir / "pretrain"
+        run_cfg = replace(pcfg, stop_after=int(end_at), threads=int(threads))
+        check_run_dir(run_dir, run_cfg)
+        t = time.time()
+        summary = pretrain(run_cfg, pair_roots["train"], run_dir, heldout_root=pair_roots["heldout"])
+        wall["pretrain_s"] = time.time() - t
+        precision = str(summary.get("amp", pcfg.amp))
+        if int(summary["step"]) < end_at:
+            raise RuntimeError(f"{cell.name}: pretraining stopped at step {summary['step']}, before {end_at}")
+        step, losses = lowest_heldout_checkpoint(run_dir, int(end_at))
+        export_weights(run_dir / "checkpoints" / f"step_{step:08d}", weights_dir(records, cell.variant))
+        chosen = {"checkpoint": step, "heldout_loss": {str(s): v for s, v in losses.items()},
+                  "first_loss": summary.get("first_loss"), "last_logged_loss": summary.get("last_logged_loss")}
+    init = cell.init if cell.init is not None else str(weights_dir(records, cell.variant))
+    t = time.time()
+    scores = {name: score_pretext(init, PairDataset(root, image_size=pcfg.image_size), spec, vdir / "pretext" / name)
+              for name, root in pair_roots.items() if name != "train"}
+    wall["pretext_s"] = time.time() - t
+    rec = {
+        "version": RECORD_VERSION,
+        "cell": asdict(cell),
+        "settings": settings,
+        "switches": json.loads(json.dumps(switches or {}, default=str)),
+        "data": {name: PairDataset(root).summary() for name, root in pair_roots.items()},
+        "pretrain": chosen,
+        "weights": {"init": init, "sha256": weights_sha256(init)},
+        "pretext": scores,
+        "machine": {**machine_info(), "threads": int(threads), "precision": precision},
+        "wall_s": wall,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    write_json(rec, pretrain_record_path(records, cell))
+    return rec
+
+
+def run_pretrain_cell_with(cell: PretrainCell, kwargs: dict) -> dict:
+    """``run_pretrain_cell(cell, **kwargs)``: one task of a process pool."""
+    return run_pretrain_cell(cell, **kwargs)
+
+
+def status(pcells: list[PretrainCell], fcells: list[Replicate], precs: dict, frecs: dict) -> dict:
+    """``replicates.study_status`` of both kinds of cell (records given as ``{cell: record or None}``);
+    a left cell's estimate is the mean of the done cells of its kind (pretraining) or task."""
+    return study_status(pcells + fcells, {**precs, **frecs},
+                        lambda c: "pretrain" if isinstance(c, PretrainCell) else c.task)
+
+
+def summarise(variants: list[Variant], tasks: list[str], precs: dict[str, dict | None],
+              frecs: dict[Replicate, dict | None], reps: int | None = None) -> dict:
+    """Fig. 6 from the records: ``precs`` ``{variant: pretraining record or None}``, ``frecs``
+    ``{fine-tuning cell: record or None}``. A variant's fine-tuning score counts the runs it has for
+    every task; its lift over the base counts the runs both have (paired)."""
+    by_variant: dict[str, dict] = {}
+    for c, rec in frecs.items():
+        if rec is not None:
+            by_variant.setdefault(variant_of(c), {})[c.task, c.run] = rec
+    kw = {} if reps is None else {"reps": reps}
+    ft = lift_study.summarise_records(by_variant, [v.name for v in variants], tasks, BASE, **kw)
+    results = {}
+    for v in variants:
+        p = precs.get(v.name)
+        if p is None:
+            results[v.name] = None
+            continue
+        b = ft["backbones"].get(v.name)
+        n_test = len(next(iter(by_variant[v.name].values()))["test"]["episodes"]) if b else 0
+        results[v.name] = {
+            "mask_ratio": float(p["settings"]["pretrain"]["mask_ratio"]), "switches": p["switches"],
+            "pretrain": {**p["pretrain"], "weights_sha256": p["weights"]["sha256"], "wall_s": p["wall_s"]},
+            "pretext": p["pretext"]["heldout"],
+            "finetune": None if b is None else {
+                "n_demos": next(iter(by_variant[v.name].values()))["cell"]["n_demos"], "runs": b["runs"],
+                "tasks": {t: {"score": pt["mean"], "score_interval": pt["interval"], "n_episodes": len(b["runs"]) * n_test}
+                          for t, pt in zip(tasks, b["per_task"])},
+                "average": {"score": b["mean"], "score_interval": b["mean_interval"], "iqm": b["iqm"],
+                            "iqm_interval": b["iqm_interval"]}},
+        }
+    res = aggregate(results, variants, tasks, lifts=ft["lift"])
+    res["pretext_heldout_inter"] = {v: (p["pretext"].get("heldout_inter") if p else None) for v, p in precs.items()}
+    res["finetune_statistics"] = ft
+    return res
