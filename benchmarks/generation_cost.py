@@ -82,7 +82,7 @@ def measure(source: str, seeds: list[int], tmp: Path) -> dict:
         from lavaman_rl.data.seeded_demos import maniskill_demo_task, maniskill_env
 
         make = partial(maniskill_env, task, (128, 128))
-        run = lambda: maniskill_demo_task(str(root), task, [128, 128], seeds)  # noqa: E731
+        run = lambda: maniskill_demo_task(str(root), task, [128, 128], "pd_joint_pos", seeds)  # noqa: E731
         count = lambda recs: (sum(r["saved"] for r in recs), sum(r["saved"] for r in recs))  # noqa: E731
     else:
         raise ValueError(f"source {source!r}: expected tabletop:, oopp:, kitchen: or maniskill:<task>")

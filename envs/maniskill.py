@@ -98,7 +98,7 @@ class ManiSkillEnv(EnvBase):
         import gymnasium as gym
         import mani_skill.envs  # noqa: F401  (registers the tasks)
 
-        self.task, self.pixels = task, pixels
+        self.task, self.pixels, self.control_mode = task, pixels, str(control_mode)
         self.instruction, default_steps = TASKS[task]
         self.max_steps = int(max_steps or default_steps)
         h, w = image_size
@@ -108,7 +108,8 @@ class ManiSkillEnv(EnvBase):
         self.image_size = (int(h), int(w))
         self._next_seed, self._t = 0, 0
         self.episode_seed: int | None = None
-        self.last_plan_status: str | None = None  # outcome of the last plan_demo
+        self.last_plan_status: str | None = None  # outcome of the last plan_demo / replay_demo / demo
+        self._planner: "ManiSkillEnv | None" = None  # demo(): the state-only pd_joint_pos twin that plans
         obs, _ = self._gym.reset(seed=0)
         self.state_layout = _state_layout(obs)  # e.g. {"qpos": (0, 9), "qvel": (9, 18), "tcp_pose": (18, 25)}
         self._make_spec(self._gym.unwrapped.single_action_space, _flat_state(obs).numel())
@@ -164,6 +165,9 @@ class ManiSkillEnv(EnvBase):
                            keys.SUCCESS: flag(success)}, batch_size=[])
 
     def close(self, *, raise_if_closed: bool = True):
+        if getattr(self, "_planner", None) is not None:
+            self._planner.close()
+            self._planner = None
         if getattr(self, "_gym", None) is not None:
             self._gym.close()
             self._gym = None
@@ -196,6 +200,55 @@ class ManiSkillEnv(EnvBase):
             self.last_plan_status = "solved"
             return torch.stack(recorder.steps)
         return None
+
+
+    def demo(self, seed: int) -> TensorDict | None:
+        """A motion-planned demonstration of scene ``seed`` in this env's controller and observations:
+        ``plan_demo`` under ``pd_joint_pos``; under another controller, the plan of a state-only
+        ``pd_joint_pos`` twin (no rendering) replayed here by ``replay_demo``. None when planning or the
+        replay fails (``self.last_plan_status`` says which)."""
+        if self.control_mode == "pd_joint_pos":
+            return self.plan_demo(seed)
+        if self._planner is None:
+            self._planner = ManiSkillEnv(self.task, pixels=False, control_mode="pd_joint_pos")
+        plan = self._planner.plan_demo(seed)
+        if plan is None:
+            self.last_plan_status = self._planner.last_plan_status
+            return None
+        return self.replay_demo(plan.get(keys.ACTION), seed)
+
+    def replay_demo(self, joint_actions: torch.Tensor, seed: int) -> TensorDict | None:
+        """Replays a ``pd_joint_pos`` demonstration of scene ``seed`` (its actions ``[T, 8]``, e.g. those of
+        ``plan_demo``) into this env's controller (``pd_ee_delta_pose``, ``pd_ee_delta_pos``,
+        ``pd_joint_delta_pos``, ...) with ManiSkill's own conversion, the one ``replay_trajectory`` uses
+        (``mani_skill.trajectory.utils.actions.conversion.from_pd_joint_pos``: a state-only twin env runs
+        the original actions, and each of its joint targets becomes this controller's action, retried
+        while clipped). Returns the steps ``[T']`` in this env's action space (observation, action,
+        reward, success), or None when the replay does not end in success (``self.last_plan_status``)."""
+        import gymnasium as gym
+        from mani_skill.trajectory.utils.actions.conversion import from_pd_joint_pos
+
+        if self.control_mode == "pd_joint_pos":
+            raise ValueError("replay_demo converts pd_joint_pos demonstrations into another controller; this env "
+                             "already uses pd_joint_pos (use plan_demo's steps as they are)")
+        actions = torch.as_tensor(joint_actions, dtype=torch.float32)
+        if actions.ndim != 2 or actions.shape[-1] != 8:
+            raise ValueError(f"joint_actions: expected [T, 8] pd_joint_pos actions (7 arm targets + gripper), "
+                             f"got {tuple(actions.shape)}")
+        twin = gym.make(self.task, obs_mode="state_dict", control_mode="pd_joint_pos", render_backend="cpu",
+                        max_episode_steps=None)
+        try:
+            twin.reset(seed=int(seed))
+            recorder = _Recorder(self._gym, self)
+            recorder.reset(seed=int(seed))
+            from_pd_joint_pos(self.control_mode, actions.numpy(), twin, recorder)
+        finally:
+            twin.close()
+        if not recorder.steps or not bool(recorder.steps[-1][keys.SUCCESS]):
+            self.last_plan_status = f"replay under {self.control_mode} did not succeed"
+            return None
+        self.last_plan_status = "solved"
+        return torch.stack(recorder.steps)
 
 
 _PLANNER_PACKAGES = ("mplib", "toppra")

@@ -55,3 +55,10 @@ AFFORD_PLACE_PIX = ("affordance", "place_pix")  # long [B, 2] (row, col) argmax 
 GROUNDING_BOX = ("grounding", "box")  # float32 [B, 4] target box, normalised (x1, y1, x2, y2)
 GROUNDING_PRED = ("grounding", "pred")  # float32 [B, 4] predicted box, normalised (x1, y1, x2, y2)
 GROUNDING_CLUTTER = ("grounding", "clutter")  # long [B] clutter level 0 Minimum, 1 Medium, 2 Maximum
+
+# behaviour cloning with an observation history and action chunks (lavaman_rl.data.bc_samples)
+HISTORY_EMBEDDING = ("history", "embedding")  # float [B, H * E] the last H embeddings, oldest first (CatFrames)
+HISTORY_STATE = ("history", "state")  # float [B, H * S] the last H states, oldest first (CatFrames)
+ACTION_CHUNK = "action_chunk"  # float [B, K * A] the actions of steps t ... t + K - 1 (the last repeated past the end)
+ACTION_IS_PAD = "action_is_pad"  # bool [B, K] True where ACTION_CHUNK repeats the episode's last action
+IS_INIT = "is_init"  # bool [*B, 1] True on an episode's first step (TorchRL's InitTracker)

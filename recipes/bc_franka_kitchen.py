@@ -36,8 +36,9 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from lavaman_rl.data.bc_samples import bc_dataset
 from lavaman_rl.data.kitchen_demos import (
-    bc_dataset, demo_image_key, generate_kitchen_demos, import_r3m_demos, task_demos,
+    demo_image_key, generate_kitchen_demos, import_r3m_demos, task_demos,
 )
 from lavaman_rl.data.executors import Executor
 from lavaman_rl.data.pairs import PairWriter
@@ -104,7 +105,7 @@ def run_one(cfg, name, model, task, view, seed, store, feats, evaluators, log, t
     demos = task_demos(store, task, cfg.demos.per_task)
     if key not in feats:
         tr = LavaManTransform(model, pool=cfg.pool)
-        feats[key] = bc_dataset(demos, view, tr)
+        feats[key] = bc_dataset(demos, tr, demo_image_key(view))
         evaluators[key] = KitchenEvaluator(model, task, view, pool=cfg.pool)
     ev = evaluators[key]
     torch.manual_seed(seed)

@@ -49,22 +49,26 @@ from functools import partial
 from pathlib import Path
 
 import hydra
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
+from torchrl.envs import Compose, InitTracker
 from tqdm import tqdm
 
 from lavaman_rl import keys
 from lavaman_rl.atomic import save_figure
+from lavaman_rl.data.bc_samples import bc_dataset, history_keys, history_transform, with_action_chunks, with_history
 from lavaman_rl.data.demos import DemoStore
 from lavaman_rl.data.collect import collect_maniskill_demos
 from lavaman_rl.envs.maniskill import TASKS, ManiSkillEnv
 from lavaman_rl.evaluate.kitchen import log_rollout
-from lavaman_rl.evaluate.rollouts import RolloutEvaluator, success_lift, summarise_tasks
+from lavaman_rl.evaluate import study_stats
+from lavaman_rl.evaluate.rollouts import RolloutEvaluator
 from lavaman_rl.evaluate.tables import format_score, write_json, write_results
 from lavaman_rl.modules import load_lavaman, random_like
 from lavaman_rl.modules.zoo import check_backbone_source
-from lavaman_rl.modules.heads.mlp_policy import ActionCodec, make_mlp_policy, with_action_codec
+from lavaman_rl.modules.heads.mlp_policy import ActionCodec, ActionQueue, make_chunk_policy, make_mlp_policy, with_action_codec
 from lavaman_rl.train.bc import train_bc
 from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.viz.blueprints import KitchenEpisode, kitchen_blueprint
@@ -81,10 +85,20 @@ TITLES = {"PickCube-v1": "PickCube", "StackCube-v1": "StackCube", "PushCube-v1":
 
 
 # -- 1. demonstrations ------------------------------------------------------------------------------
-def task_demos(root: Path, n: int, image_size) -> list[tuple[TensorDict, dict]]:
-    """The first ``n`` stored demos of a task by scene seed; their frames must be ``image_size``."""
+def demo_dir(demo_root: Path, task: str, control_mode: str) -> Path:
+    """A task's demonstrations under one controller: ``<root>/<task>`` for the planner's own
+    ``pd_joint_pos``, ``<root>/<task>@<control_mode>`` for the replayed ones."""
+    return demo_root / (task if control_mode == "pd_joint_pos" else f"{task}@{control_mode}")
+
+
+def task_demos(root: Path, n: int, image_size, control_mode: str = "pd_joint_pos") -> list[tuple[TensorDict, dict]]:
+    """The first ``n`` stored demos of a task by scene seed; their frames must be ``image_size`` and their
+    actions of ``control_mode``."""
     demos = sorted(DemoStore(root / "episodes"), key=lambda d: d[1]["seed"])[:n]
     for steps, meta in demos:
+        if meta.get("control_mode", "pd_joint_pos") != control_mode:
+            raise ValueError(f"demo {root} seed {meta['seed']}: recorded under {meta.get('control_mode', 'pd_joint_pos')}, "
+                             f"the config's control_mode is {control_mode}")
         got = tuple(steps.get(keys.OBS_IMAGE).shape[-2:])
         if got != tuple(image_size):
             raise ValueError(f"demo {root} seed {meta['seed']}: frames are {got}, the config's image_size is "
@@ -105,20 +119,6 @@ def backbone_size(cfg: DictConfig, model):
     return tuple(int(x) for x in v)
 
 
-def bc_dataset(demos: list[tuple[TensorDict, dict]], transform: LavaManTransform) -> TensorDict:
-    """Every demo step → TensorDict ``[N]``: ``("lavaman", "embedding")`` ``[N, E]``,
-    ``("observation", "state")`` ``[N, S]``, ``"action"`` ``[N, A]``."""
-    rows = []
-    for steps, meta in demos:
-        images = torch.as_tensor(steps.get(keys.OBS_IMAGE))
-        rows.append(TensorDict({
-            keys.EMBEDDING: transform.embed(images, [meta["instruction"]] * images.shape[0]),
-            keys.OBS_STATE: torch.as_tensor(steps.get(keys.OBS_STATE)).float(),
-            keys.ACTION: torch.as_tensor(steps.get(keys.ACTION)).float(),
-        }, batch_size=[images.shape[0]]))
-    return torch.cat(rows)
-
-
 def check_actions(data: TensorDict, env) -> None:
     """The demos' actions must be actions the evaluation env accepts: same size, within its bounds."""
     spec = env.full_action_spec[keys.ACTION]
@@ -130,6 +130,22 @@ def check_actions(data: TensorDict, env) -> None:
     out = ((a < low - 1e-4) | (a > high + 1e-4)).any(dim=0)
     if out.any():
         raise ValueError(f"demo actions leave the env's bounds in components {out.nonzero().flatten().tolist()}")
+
+
+METHODS = {"pretrained": "the backbone of backbone_ckpt", "random": "the same architecture randomly initialised",
+           "state_only": "no image, the MLP on the state alone"}
+
+
+def env_transform(cfg: DictConfig, features: LavaManTransform | None):
+    """What the evaluation env appends: the frozen features (none for the state-only policy) and, for a
+    chunked policy, the observation history (``CatFrames``, as the samples were built) and TorchRL's
+    ``InitTracker`` (the episode starts at which ``ActionQueue`` drops its queue)."""
+    parts = [features] if features is not None else []
+    if chunked(cfg):
+        parts += [history_transform(int(cfg.obs_horizon), *history_keys(features is not None)), InitTracker()]
+    if not parts:
+        return None
+    return parts[0] if len(parts) == 1 else Compose(*parts)
 
 
 # -- 3. runs ------------------------------------------------------------------------------------------
@@ -151,7 +167,27 @@ def slug(name: str) -> str:
 
 def variant(cfg: DictConfig) -> str:
     """The settings a finished run is reused under besides backbone, task and seed (in its file name)."""
-    return "__".join([cfg.action, *[f"no_{p}" for p in cfg.state_exclude]])
+    parts = [cfg.action, *[f"no_{p}" for p in cfg.state_exclude]]
+    if cfg.control_mode != "pd_joint_pos":
+        parts.append(str(cfg.control_mode))
+    if chunked(cfg):
+        parts.append(f"h{cfg.obs_horizon}k{cfg.pred_horizon}x{cfg.act_horizon}")
+    return "__".join(parts)
+
+
+def chunked(cfg: DictConfig) -> bool:
+    """An observation history or action chunks (``obs_horizon`` / ``pred_horizon`` above 1)."""
+    return int(cfg.obs_horizon) > 1 or int(cfg.pred_horizon) > 1
+
+
+def check_horizons(cfg: DictConfig) -> None:
+    h, k, x = int(cfg.obs_horizon), int(cfg.pred_horizon), int(cfg.act_horizon)
+    if h < 1 or k < 1 or not 1 <= x <= k:
+        raise ValueError(f"obs_horizon, pred_horizon, act_horizon: expected >= 1 with act_horizon <= pred_horizon, "
+                         f"got {h}, {k}, {x}")
+    if cfg.action == "joint_delta" and cfg.control_mode != "pd_joint_pos":
+        raise ValueError(f"action=joint_delta codes pd_joint_pos targets; control_mode={cfg.control_mode} "
+                         f"acts in deltas already: use action=absolute")
 
 
 def run_path(runs_dir: Path, name: str, task: str, variant: str, seed: int) -> Path:
@@ -196,9 +232,18 @@ def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, index
         return json.loads(path.read_text())
     codec, coded = coded_dataset(data, cfg.action)
     torch.manual_seed(seed)
-    mlp = make_mlp_policy(data.get(keys.EMBEDDING).shape[-1], state_dim=len(index),
-                          action_dim=data.get(keys.ACTION).shape[-1], state_index=index)
-    policy = with_action_codec(mlp, codec)
+    embed = data.get(keys.EMBEDDING).shape[-1] if keys.EMBEDDING in data.keys(include_nested=True) else 0
+    action_dim = data.get(keys.ACTION).shape[-1]
+    if chunked(cfg):
+        chunk = make_chunk_policy(embed, data.get(keys.OBS_STATE).shape[-1], action_dim, int(cfg.obs_horizon),
+                                  int(cfg.pred_horizon), state_index=index)
+        mlp = chunk[0]  # trained on the flat chunks [N, K * A]
+        coded = with_action_chunks(with_history(coded, int(cfg.obs_horizon)), int(cfg.pred_horizon))
+        coded = coded.exclude(keys.ACTION).rename_key_(keys.ACTION_CHUNK, keys.ACTION)
+        policy = ActionQueue(with_action_codec(chunk, codec), int(cfg.act_horizon))
+    else:
+        mlp = make_mlp_policy(embed, state_dim=len(index), action_dim=action_dim, state_index=index)
+        policy = with_action_codec(mlp, codec)
     bc = dataclasses.replace(OmegaConf.to_object(cfg.bc), seed=seed)
     prefix = f"{slug(name)}/{task}/seed{seed}"
 
@@ -227,36 +272,64 @@ def run_one(cfg, name, task, seed, data, evaluator, state, runs_dir: Path, index
 
 
 # -- 4. results ---------------------------------------------------------------------------------------
-def summarise(runs: list[dict]) -> dict:
-    """Final evaluations of ``runs`` → ``{"per_backbone": {backbone: summarise_tasks(...)}, "lift": ...}``;
-    a task's outcomes are the final evaluation's episodes of all its BC seeds."""
-    outcomes: dict[str, dict[str, list]] = {}
-    for r in runs:
-        outcomes.setdefault(r["backbone"], {}).setdefault(r["task"], []).extend(r["evals"][-1]["outcomes"])
-    out = {"per_backbone": {b: summarise_tasks(o) for b, o in outcomes.items()}}
-    names = list(outcomes)
-    if len(names) == 2:
-        out["lift"] = {"of": names[0], "over": names[1], **success_lift(outcomes[names[0]], outcomes[names[1]]),
-                       "per_task": {t: success_lift({t: outcomes[names[0]][t]}, {t: outcomes[names[1]][t]})
-                                    for t in outcomes[names[0]] if t in outcomes[names[1]]}}
+def outcome_scores(runs: list[dict], backbone: str, tasks: list[str]) -> tuple[list[int], np.ndarray]:
+    """``(seeds, scores [R, T, E])`` of one backbone's final evaluations (success × 100), the BC seeds
+    that have a run of every task as the runs (``lavaman_rl.evaluate.study_stats``)."""
+    by = {(r["task"], r["seed"]): r["evals"][-1]["outcomes"] for r in runs if r["backbone"] == backbone}
+    seeds = sorted({s for (_, s) in by if all((t, s) in by for t in tasks)})
+    return seeds, np.asarray([[[100.0 * o for o in by[t, s]] for t in tasks] for s in seeds], dtype=np.float64)
+
+
+def summarise(runs: list[dict], tasks: list[str], pairs: list[tuple[str, str]] = (), reps: int = study_stats.REPS) -> dict:
+    """Final evaluations of ``runs`` → ``{"per_backbone": {backbone: {task: {"success", "interval",
+    "episodes"}, "average": {...}, "iqm", "seeds"}}, "lifts": [...]}``: rliable's stratified run-episode
+    bootstrap with the BC seeds as runs; for each ``(a, b)`` of ``pairs`` that both ran, ``a − b`` paired
+    by seed and episode (the same evaluation scenes) with P(improvement)."""
+    out: dict = {"per_backbone": {}, "lifts": []}
+    scores = {}
+    for b in dict.fromkeys(r["backbone"] for r in runs):
+        seeds, x = outcome_scores(runs, b, tasks)
+        if not seeds:
+            continue
+        scores[b] = (seeds, x)
+        agg = study_stats.aggregate(x, reps)
+        out["per_backbone"][b] = {
+            **{t: {"success": pt["mean"], "interval": pt["interval"], "episodes": int(x.shape[0] * x.shape[2])}
+               for t, pt in zip(tasks, agg["per_task"])},
+            "average": {"success": agg["mean"], "interval": agg["mean_interval"], "n_tasks": len(tasks)},
+            "iqm": {"value": agg["iqm"], "interval": agg["iqm_interval"]}, "seeds": seeds}
+    for a, b in pairs:
+        if a not in scores or b not in scores:
+            continue
+        common = sorted(set(scores[a][0]) & set(scores[b][0]))
+        if not common:
+            continue
+        pick = lambda name: scores[name][1][[scores[name][0].index(s) for s in common]]  # noqa: E731
+        d = study_stats.paired_difference(pick(a), pick(b), reps)
+        out["lifts"].append({"of": a, "over": b, "seeds": common, "delta": d["delta"], "delta_interval": d["delta_interval"],
+                             "p_improvement": d["p_improvement"], "p_improvement_interval": d.get("p_improvement_interval"),
+                             "per_task": {t: {"delta": pt["delta"], "delta_interval": pt["interval"]}
+                                          for t, pt in zip(tasks, d["per_task"])}})
     return out
 
 
 def results_table(summary: dict, tasks: list[str]) -> str:
-    """Markdown: a row per backbone (success % [95 % interval]) per task and on average, then the lift."""
+    """Markdown: a row per backbone (success % [95 % interval]) per task and on average, then each lift."""
     head = ["Backbone", *[TITLES.get(t, t) for t in tasks], "Average"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     for name, res in summary["per_backbone"].items():
         cells = [format_score(res[t]["success"], res[t]["interval"]) if t in res else "–" for t in tasks]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {format_score(res['average']['success'], res['average']['interval'])} |")
-    if "lift" in summary:
-        lift = summary["lift"]
+    for lift in summary["lifts"]:
         cells = [format_score(lift["per_task"][t]["delta"], lift["per_task"][t]["delta_interval"])
                  if t in lift["per_task"] else "–" for t in tasks]
-        lines.append(f"| lift: {lift['of']} − {lift['over']} | " + " | ".join(cells)
-                     + f" | {format_score(lift['delta'], lift['delta_interval'])} |")
+        lines.append(f"| lift: {lift['of']} − {lift['over']} (paired, P(improvement) {lift['p_improvement']:.2f}) | "
+                     + " | ".join(cells) + f" | {format_score(lift['delta'], lift['delta_interval'])} |")
     n = sorted({res[t]["episodes"] for res in summary["per_backbone"].values() for t in tasks if t in res})
-    return "\n".join(lines) + f"\n\nsuccess % [95 % bootstrap interval over episodes]; n = {', '.join(map(str, n))} episodes per task\n"
+    seeds = sorted({len(res["seeds"]) for res in summary["per_backbone"].values()})
+    return "\n".join(lines) + (f"\n\nsuccess % [95 % stratified run-episode bootstrap interval, BC seeds as runs "
+                               f"(rliable)]; n = {', '.join(map(str, n))} episodes per task over "
+                               f"{', '.join(map(str, seeds))} seed(s)\n")
 
 
 def plot_success(summary: dict, tasks: list[str], png: Path) -> None:
@@ -296,11 +369,16 @@ def main(cfg: DictConfig) -> dict:
     if unknown:
         raise ValueError(f"tasks: unknown ManiSkill tasks {unknown}; known: {sorted(TASKS)}")
     check_backbone_source(cfg.backbone_ckpt, "backbone_ckpt")  # before any demo is planned or policy trained
+    check_horizons(cfg)
+    unknown = sorted(set(cfg.methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"methods: unknown {unknown}; expected names from {sorted(METHODS)}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     demo_root = Path(cfg.demos.root) if cfg.demos.root else out / "demos"
-    planner = {t: collect_maniskill_demos(t, demo_root / t, cfg.demos.per_task, cfg.image_size, cfg.demos.seed0,
-                                          cfg.demos.max_tries) for t in cfg.tasks}
+    planner = {t: collect_maniskill_demos(t, demo_dir(demo_root, t, cfg.control_mode), cfg.demos.per_task, cfg.image_size,
+                                          cfg.demos.seed0, cfg.demos.max_tries, control_mode=cfg.control_mode)
+               for t in cfg.tasks}
     for t, p in planner.items():
         print(f"{t}: {p['saved']} demos from {p['tried']} scenes tried; failures {p['failures']}", flush=True)
         if p["saved"] < cfg.demos.per_task:
@@ -315,6 +393,8 @@ def main(cfg: DictConfig) -> dict:
         backbones[label] = model
     if "random" in cfg.methods:
         backbones["random init"] = random_like(model, cfg.random_init_seed)
+    if "state_only" in cfg.methods:
+        backbones["state only"] = None  # no image: the MLP on the state alone
     size = backbone_size(cfg, model)
     runs_dir = out / "runs"
     runs_dir.mkdir(exist_ok=True)
@@ -322,18 +402,19 @@ def main(cfg: DictConfig) -> dict:
     runs = []
     try:
         for task in cfg.tasks:
-            demos = task_demos(demo_root / task, cfg.demos.per_task, cfg.image_size)
+            demos = task_demos(demo_dir(demo_root, task, cfg.control_mode), cfg.demos.per_task, cfg.image_size,
+                               cfg.control_mode)
             for name, m in backbones.items():
                 done = [run_path(runs_dir, name, task, variant(cfg), int(seed)) for seed in cfg.seeds]
                 if all(d.is_file() for d in done):  # finished earlier: no features, no env
                     runs += [json.loads(d.read_text()) for d in done]
                     continue
-                transform = LavaManTransform(m, pool=cfg.pool, image_size=size)
+                transform = None if m is None else LavaManTransform(m, pool=cfg.pool, image_size=size)
                 data = bc_dataset(demos, transform)
                 steps = horizon(cfg, task)
                 evaluator = RolloutEvaluator(partial(ManiSkillEnv, task, pixels=True, image_size=tuple(cfg.image_size),
-                                                     control_mode="pd_joint_pos", max_steps=steps),
-                                             transform, max_steps=steps)
+                                                     control_mode=cfg.control_mode, max_steps=steps),
+                                             env_transform(cfg, transform), max_steps=steps)
                 try:
                     check_actions(data, evaluator.env)
                     index = state_index(evaluator.env, cfg.state_exclude)
@@ -349,7 +430,10 @@ def main(cfg: DictConfig) -> dict:
         if state["log"] is not None:
             state["log"].send(kitchen_blueprint(state["recorded"], cameras=(CAMERA,), titles=TITLES))
             state["log"].close()
-    summary = summarise(runs)
+    names = {"pretrained": label, "random": "random init", "state_only": "state only"}
+    pairs = [(names[a], names[b]) for a, b in (("pretrained", "random"), ("pretrained", "state_only"), ("random", "state_only"))
+             if a in cfg.methods and b in cfg.methods]
+    summary = summarise(runs, list(cfg.tasks), pairs)
     table = results_table(summary, list(cfg.tasks))
     wall = time.time() - t0
     results = {"config": OmegaConf.to_container(cfg, resolve=True), "planner": planner, "summary": summary,

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import numpy as np
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -53,23 +54,28 @@ def test_success_aggregation():
         success_lift({"a": [1]}, {"b": [0]})
 
 
-def test_recipe_summary_and_table():
+def test_recipe_summary_pairs_seeds_and_separates_a_better_backbone():
     from bc_maniskill import results_table, summarise
 
     def run(b, t, s, outcomes):
-        return {"backbone": b, "task": t, "seed": s, "evals": [{"outcomes": [0]}, {"outcomes": outcomes}]}
+        return {"backbone": b, "task": t, "seed": s, "evals": [{"outcomes": [0] * len(outcomes)}, {"outcomes": outcomes}]}
 
-    runs = [run("pre", "PickCube-v1", 0, [1, 1]), run("pre", "PickCube-v1", 1, [1, 0]),
-            run("pre", "PushCube-v1", 0, [0, 0, 0]),
-            run("rand", "PickCube-v1", 0, [0, 0]), run("rand", "PickCube-v1", 1, [0, 1]), run("rand", "PushCube-v1", 0, [0, 0, 0])]
-    summary = summarise(runs)  # final evaluations only; a task pools its BC seeds' episodes
+    tasks = ["PickCube-v1", "PushCube-v1"]
+    g = np.random.default_rng(0)
+    draw = lambda p: [int(v) for v in g.random(50) < p]  # noqa: E731
+    runs = [run(b, t, s, draw(p)) for b, p in (("pre", 0.8), ("rand", 0.3), ("state", 0.3)) for t in tasks for s in range(3)]
+    runs.append(run("pre", "PickCube-v1", 3, draw(0.8)))  # a seed without every task is not a run
+    summary = summarise(runs, tasks, [("pre", "rand"), ("rand", "state"), ("pre", "missing")], reps=500)
     pre = summary["per_backbone"]["pre"]
-    assert pre["PickCube-v1"]["success"] == 75.0 and pre["PickCube-v1"]["episodes"] == 4
-    assert pre["average"]["success"] == 37.5
-    assert summary["lift"]["of"] == "pre" and summary["lift"]["delta"] == 25.0
-    assert summary["lift"]["per_task"]["PushCube-v1"]["delta"] == 0.0
-    table = results_table(summary, ["PickCube-v1", "PushCube-v1"])
-    assert "| pre | 75.0 [" in table and "lift: pre − rand" in table and "PickCube" in table
+    assert pre["seeds"] == [0, 1, 2] and pre["PickCube-v1"]["episodes"] == 150
+    assert pre["average"]["interval"][0] > summary["per_backbone"]["rand"]["average"]["interval"][1]
+    lifts = {(d["of"], d["over"]): d for d in summary["lifts"]}
+    assert set(lifts) == {("pre", "rand"), ("rand", "state")}  # a pair with a backbone that did not run is left out
+    assert lifts["pre", "rand"]["delta_interval"][0] > 20 and lifts["pre", "rand"]["p_improvement"] == 1.0
+    lo, hi = lifts["rand", "state"]["delta_interval"]
+    assert lo < 0 < hi
+    table = results_table(summary, tasks)
+    assert "| pre | " in table and "lift: pre − rand (paired, P(improvement) 1.00)" in table and "over 3 seed(s)" in table
 
 
 def test_transform_resize_option(tiny):
@@ -249,3 +255,23 @@ def test_recipe_end_to_end(tmp_path):
     subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
     again = json.loads((out / "results.json").read_text())
     assert again["summary"] == res["summary"] and again["planner"]["PushCube-v1"]["tried"] == res["planner"]["PushCube-v1"]["tried"]
+
+
+@pytest.mark.slow
+def test_recipe_with_the_end_effector_controller_action_chunks_and_a_state_only_policy(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "recipes" / "bc_maniskill.py"), f"out={out}", "tasks=[PushCube-v1]",
+           "demos.per_task=1", "image_size=[32,32]", "bc.steps=20", "bc.eval_every=20", "eval.episodes=2",
+           "eval.record=1", "eval.max_steps=20", "threads=1", "control_mode=pd_ee_delta_pos", "action=absolute",
+           "obs_horizon=2", "pred_horizon=4", "act_horizon=2", "methods=[pretrained,state_only]"]
+    subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["summary"]["per_backbone"]) == {"LaVA-Man tiny-tabletop", "state only"}
+    assert [(d["of"], d["over"]) for d in res["summary"]["lifts"]] == [("LaVA-Man tiny-tabletop", "state only")]
+    metas = [json.loads(p.read_text()) for p in (out / "demos" / "PushCube-v1@pd_ee_delta_pos" / "episodes").glob("*/meta.json")]
+    assert [m["control_mode"] for m in metas] == ["pd_ee_delta_pos"]
+    assert sorted(p.name for p in (out / "runs").iterdir()) == [
+        "LaVA_Man_tiny_tabletop__PushCube-v1__absolute__no_qvel__pd_ee_delta_pos__h2k4x2__s0.json",
+        "state_only__PushCube-v1__absolute__no_qvel__pd_ee_delta_pos__h2k4x2__s0.json"]
+    bad = subprocess.run([*cmd, "action=joint_delta"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "use action=absolute" in bad.stderr

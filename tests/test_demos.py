@@ -81,13 +81,13 @@ def test_episode_instructions_one_per_step_from_steps_or_metadata():
 class _PlannerStub:
     """A ManiSkill env whose planner solves every scene whose seed is not divisible by 3."""
 
-    task, instruction = "PickCube-v1", "pick up the cube"
+    task, instruction, control_mode = "PickCube-v1", "pick up the cube", "pd_joint_pos"
 
     def __init__(self, *a, **k):
         self.last_plan_status = None
         self.closed = False
 
-    def plan_demo(self, seed):
+    def demo(self, seed):
         if seed % 3 == 0:
             self.last_plan_status = "planner failed: no IK"
             return None

@@ -91,7 +91,8 @@ def test_transform_spec_and_shapes(tiny):
 
 
 def test_bc_run_with_evaluation(tmp_path, tiny):
-    from lavaman_rl.data.kitchen_demos import bc_dataset, generate_kitchen_demos, task_demos
+    from lavaman_rl.data.bc_samples import bc_dataset
+    from lavaman_rl.data.kitchen_demos import demo_image_key, generate_kitchen_demos, task_demos
     from lavaman_rl.evaluate.kitchen import KitchenEvaluator, kitchen_table, summarise_runs
     from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
     from lavaman_rl.train.bc import BCConfig, train_bc
@@ -111,7 +112,7 @@ def test_bc_run_with_evaluation(tmp_path, tiny):
     generate_kitchen_demos(tmp_path / "demos", tasks=["slide_door"], per_task=1)  # resume: nothing to add
     assert len(store) == 1
 
-    data = bc_dataset(task_demos(store, "slide_door"), "left_cap", LavaManTransform(tiny))
+    data = bc_dataset(task_demos(store, "slide_door"), LavaManTransform(tiny), demo_image_key("left_cap"))
     assert data[keys.EMBEDDING].shape == (steps.batch_size[0], tiny.config.width)
     policy = make_mlp_policy(tiny.config.width)
     ev = KitchenEvaluator(tiny, "slide_door", "left_cap", horizon=4)

@@ -45,15 +45,21 @@ def collect_oracle_demos(task: str, split: str, n: int, root: str | os.PathLike,
 
 def collect_maniskill_demos(task: str, root: str | os.PathLike, n: int, image_size=(128, 128), seed0: int = 0,
                             max_tries: int | None = None, executor: Executor | None = None,
-                            seeds_per_task: int = 4) -> dict:
+                            seeds_per_task: int = 4, control_mode: str = "pd_joint_pos") -> dict:
     """Motion-planned demos of ManiSkill ``task`` into ``root/episodes`` until ``n`` are stored (scenes
     ``seed0 ...``, at most ``max_tries``, default ``3 n``; the first ``n`` solved scenes whatever runs the
     tasks). Every scene tried is appended to ``root/attempts.jsonl`` (``{"seed", "saved"}``, plus the
-    planner's ``"status"`` when unsolved) and never planned again. Returns ``{"saved", "tried",
+    planner's ``"status"`` when unsolved) and never planned again. ``control_mode``: the controller the
+    demos are stored in (``ManiSkillEnv.demo``: planned under ``pd_joint_pos``, replayed into another one);
+    a store holds one controller's demos (an episode recorded under another is an error). Returns ``{"saved", "tried",
     "failures": {status: count}, "seconds"}`` over every scene the log lists."""
     root = Path(root).absolute()  # tasks may run in other processes and on other nodes
     root.mkdir(parents=True, exist_ok=True)
     store = DemoStore(root / "episodes")
+    other = sorted({m.get("control_mode", "pd_joint_pos") for m in store.metas()} - {control_mode})
+    if other:
+        raise ValueError(f"{store.root}: holds demos recorded under {other}, asked for {control_mode!r}; "
+                         f"give each controller its own root")
     log = root / "attempts.jsonl"
     tried = {r["seed"]: r for r in (json.loads(x) for x in (log.read_text().splitlines() if log.exists() else [])
                                     if x.strip())}
@@ -70,7 +76,8 @@ def collect_maniskill_demos(task: str, root: str | os.PathLike, n: int, image_si
                     f.write(json.dumps(tried[r["seed"]]) + "\n")
 
     if len(store) < n:
-        quota = Quota((str(root / "episodes"), task, [int(v) for v in image_size]), untried, n - len(store))
+        quota = Quota((str(root / "episodes"), task, [int(v) for v in image_size], str(control_mode)), untried,
+                      n - len(store))
         ex = executor or Executor(workers=1)
         try:
             fill_quotas(maniskill_demo_task, {task: quota}, ex, seeds_per_task, desc=f"{task} demos", on_records=record)

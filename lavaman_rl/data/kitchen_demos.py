@@ -41,7 +41,7 @@ from lavaman_rl.envs.kitchen import TASKS, VIEWS, KitchenEnv, image_key
 
 __all__ = [
     "R3M_CAMERAS", "demo_image_key", "record_demo", "generate_kitchen_demos", "task_demos",
-    "load_r3m_pickle", "import_r3m_demos", "bc_dataset",
+    "load_r3m_pickle", "import_r3m_demos",
 ]
 
 # R3M's relay-kitchen camera names → this project's views
@@ -226,24 +226,3 @@ def import_r3m_demos(r3m_root: str | os.PathLike, store_root: str | os.PathLike,
                                  "views": [R3M_CAMERAS[c] for c in cameras], "success": True, "length": T,
                                  "total_reward": float(steps.get(("next", keys.REWARD)).sum()), "source": "r3m"})
     return store
-
-
-# -- BC data --------------------------------------------------------------------------------------
-def bc_dataset(demos: list[tuple[TensorDict, dict]], view: str, transform) -> TensorDict:
-    """Frozen features of every demo step of ``view`` → TensorDict ``[N]`` with ``("lavaman", "embedding")``,
-    ``("observation", "state")`` and ``"action"`` (``transform``: a ``LavaManTransform``)."""
-    if not demos:
-        raise ValueError("demos: expected at least one demonstration")
-    rows = []
-    for steps, meta in demos:
-        k = demo_image_key(view)
-        if k not in steps.keys(include_nested=True):
-            raise KeyError(f"demo of {meta.get('task')} (seed {meta.get('seed')}) has no {view} images")
-        imgs = steps.get(k).as_tensor() if hasattr(steps.get(k), "as_tensor") else steps.get(k)
-        emb = transform.embed(torch.as_tensor(imgs), [meta["instruction"]] * steps.batch_size[0])
-        rows.append(TensorDict({
-            keys.EMBEDDING: emb,
-            keys.OBS_STATE: torch.as_tensor(steps.get(keys.OBS_STATE)).float(),
-            keys.ACTION: torch.as_tensor(steps.get(keys.ACTION)).float(),
-        }, batch_size=[steps.batch_size[0]]))
-    return torch.cat(rows)

@@ -156,24 +156,25 @@ def oopp_demo_task(root: str, task: str, split: str, library: str | None, seeds:
 
 
 # ------------------------------------------------------------------------------------ ManiSkill
-def maniskill_env(task: str, image_size: tuple[int, int]):
+def maniskill_env(task: str, image_size: tuple[int, int], control_mode: str = "pd_joint_pos"):
     from lavaman_rl.envs.maniskill import ManiSkillEnv
 
-    return ManiSkillEnv(task, pixels=True, image_size=tuple(image_size), control_mode="pd_joint_pos")
+    return ManiSkillEnv(task, pixels=True, image_size=tuple(image_size), control_mode=control_mode)
 
 
 def maniskill_episode(env, seed: int):
-    """Motion-planned demo of scene ``seed``: ``(steps [T] | None, meta, saved)``; an unsolved scene's
-    meta (never stored) carries the planner's ``status``."""
-    steps = env.plan_demo(int(seed))
-    meta = {"seed": int(seed), "task": env.task, "instruction": env.instruction}
+    """Motion-planned demo of scene ``seed`` in the env's controller (``env.demo``): ``(steps [T] | None,
+    meta, saved)``; an unsolved scene's meta (never stored) carries the planner's ``status``."""
+    steps = env.demo(int(seed))
+    meta = {"seed": int(seed), "task": env.task, "instruction": env.instruction, "control_mode": env.control_mode}
     if steps is None:
         return None, {**meta, "status": env.last_plan_status}, False
     meta["steps"] = int(steps.shape[0])
     return steps, meta, True
 
 
-def maniskill_demo_task(root: str, task: str, image_size: list[int], seeds: list[int]) -> list[dict]:
-    """One task of :func:`lavaman_rl.data.collect.collect_maniskill_demos`: the planned demos of ``seeds`` into ``root``."""
-    return store_seeds(root, seeds, partial(maniskill_env, task, tuple(int(v) for v in image_size)),
+def maniskill_demo_task(root: str, task: str, image_size: list[int], control_mode: str, seeds: list[int]) -> list[dict]:
+    """One task of :func:`lavaman_rl.data.collect.collect_maniskill_demos`: the planned demos of ``seeds``
+    under ``control_mode`` into ``root``."""
+    return store_seeds(root, seeds, partial(maniskill_env, task, tuple(int(v) for v in image_size), control_mode),
                        maniskill_episode)

@@ -108,7 +108,8 @@ def run_cell(cell: KitchenCell, records: str | os.PathLike, demos_root: str | os
     cell's view. A cell with a record is not run again."""
     from lavaman_rl.core.precision import machine_info
     from lavaman_rl.data.demos import DemoStore
-    from lavaman_rl.data.kitchen_demos import bc_dataset, task_demos
+    from lavaman_rl.data.bc_samples import bc_dataset
+    from lavaman_rl.data.kitchen_demos import demo_image_key, task_demos
     from lavaman_rl.evaluate.kitchen import KitchenEvaluator
     from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
     from lavaman_rl.threads import set_threads
@@ -124,7 +125,7 @@ def run_cell(cell: KitchenCell, records: str | os.PathLike, demos_root: str | os
     if len(demos) < n:
         raise RuntimeError(f"{demos_root}: {len(demos)} demonstrations of {cell.task}, the protocol needs {n}")
     model = _backbone(cell, protocol["scratch_like"])
-    feats = bc_dataset(demos, cell.view, LavaManTransform(model, pool=protocol["pool"]))
+    feats = bc_dataset(demos, LavaManTransform(model, pool=protocol["pool"]), demo_image_key(cell.view))
     t_feats = time.time() - t0
     cfg = replace(_bc_config(bc), seed=int(bc.get("seed", 0)) + cell.seed)
     torch.manual_seed(cfg.seed)

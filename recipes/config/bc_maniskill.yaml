@@ -10,7 +10,7 @@ out: runs/bc_maniskill
 tasks: [PickCube-v1, StackCube-v1, PushCube-v1]
 seeds: [0]                   # BC seeds (policy init and minibatch order)
 backbone_ckpt: tiny-tabletop # shipped weights (lavaman_rl.modules.zoo) or a save_lavaman directory
-methods: [pretrained, random]  # pretrained: the backbone above; random: the same architecture randomly initialised
+methods: [pretrained, random]  # pretrained: the backbone above; random: the same architecture randomly initialised; state_only: no image
 random_init_seed: 12345
 image_size: [128, 128]       # ManiSkill base_camera render size (H, W), of the demos and of the evaluation env
 # What the backbone sees: "model" resizes every frame to the backbone's pretraining size
@@ -23,6 +23,16 @@ pool: mean                   # fused-token pooling of the feature transform: mea
 # target minus that joint's position, the gripper as it is; absolute = the demos' actions as recorded.
 # The env always receives absolute pd_joint_pos targets (docs/maniskill.md, "Actions").
 action: joint_delta
+# The controller of the demos and of the evaluation env: pd_joint_pos (the planner's own), or one that
+# ManiSkill's BC / diffusion-policy baselines use (pd_ee_delta_pos, pd_ee_delta_pose), into which each
+# planned demo is replayed (ManiSkillEnv.demo; then action=absolute: the actions are deltas already).
+control_mode: pd_joint_pos
+# Observation history and action chunks (ManiSkill's diffusion-policy baseline: 2, 16, 8): the MLP reads
+# the last obs_horizon observations and predicts pred_horizon actions, of which act_horizon are executed
+# before it predicts again. 1, 1, 1: one observation, one action.
+obs_horizon: 1
+pred_horizon: 1
+act_horizon: 1
 # State parts (env.state_layout) the MLP does not see. Without the joint velocities, as in R3M's
 # proprioception (joint positions): with them the policy copies the demos' velocities and drifts
 # (docs/maniskill.md, "What makes it learn").
