@@ -38,10 +38,12 @@ def study_cells(cfg: DictConfig, restrict: bool = True):
 def aggregate(cfg: DictConfig) -> dict:
     records = Path(cfg.records)
     cells = study_cells(cfg, restrict=False)
-    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline, **study_settings(cfg))
+    res = lift_study.summarise(cells, records, list(cfg.tasks), cfg.baseline, **study_settings(cfg),
+                               compare=[tuple(p) for p in cfg.compare])
     res["status"] = {k: v for k, v in lift_study.status(cells, records, **study_settings(cfg)).items() if k != "rows"}
     res["config"] = {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k]
-                     for k in ("tasks", "backbones", "baseline", "runs", "n_demos", "steps", "save_every", "eval", "train")}
+                     for k in ("tasks", "backbones", "baseline", "compare", "runs", "n_demos", "steps", "save_every", "eval",
+                               "train")}
     write_json(res, records / "results.json")
     atomic_write_text(records / "table.md", lift_study.markdown(res))
     if res["backbones"]:

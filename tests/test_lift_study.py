@@ -45,6 +45,15 @@ def test_better_backbone_shows_a_paired_lift_and_an_equal_one_does_not(tmp_path)
     assert not lift_study.summarise(cells, tmp_path / "b", TASKS, reps=500)["targets"]["same"]["lift"]
 
 
+def test_a_comparison_between_two_pretrained_backbones_is_paired_and_tabulated(tmp_path):
+    cells = _study(tmp_path, {"goal": 0.8, "mae": 0.5, "scratch": 0.4})
+    res = lift_study.summarise(cells, tmp_path, TASKS, reps=500, compare=[("goal", "mae"), ("goal", "absent")])
+    assert list(res["differences"]) == ["goal-mae"]  # a pair naming a backbone without runs is left out
+    d = res["differences"]["goal-mae"]
+    assert d["delta_interval"][0] > 15 and d["p_improvement"] > 0.9 and d["runs"] == [0, 1, 2]
+    assert "| goal − mae (paired) | 3 |" in lift_study.markdown(res)
+
+
 def test_incomplete_runs_are_left_out_and_status_estimates_the_rest(tmp_path):
     cells = _study(tmp_path, {"good": 0.8, "scratch": 0.4})
     record_path(tmp_path, next(c for c in cells if c.backbone == "scratch" and c.run == 2 and c.task == "task-b")).unlink()

@@ -72,17 +72,20 @@ def status_lines(st: dict, workers: int, prefix: str = "") -> list[str]:
 
 
 def summarise(cells_: list[Replicate], records: str | os.PathLike, tasks: list[str], baseline: str = "scratch",
-              reps: int = study_stats.REPS, train: dict | None = None, model: dict | None = None) -> dict:
+              reps: int = study_stats.REPS, train: dict | None = None, model: dict | None = None,
+              compare: list | tuple = ()) -> dict:
     """Statistics of the finished runs: a backbone counts the runs it has for every task; a comparison
-    with ``baseline`` counts the runs both have (paired)."""
+    with ``baseline`` (and each ``(a, b)`` of ``compare``) counts the runs both have (paired)."""
     recs = records_of(cells_, records, train, model)
-    return summarise_records(recs, list(dict.fromkeys(c.backbone for c in cells_)), tasks, baseline, reps)
+    return summarise_records(recs, list(dict.fromkeys(c.backbone for c in cells_)), tasks, baseline, reps, compare)
 
 
 def summarise_records(recs: dict[str, dict[tuple[str, int], dict]], backbones: list[str], tasks: list[str],
-                      baseline: str = "scratch", reps: int = study_stats.REPS) -> dict:
+                      baseline: str = "scratch", reps: int = study_stats.REPS, compare: list | tuple = ()) -> dict:
     """``summarise`` of records already read: ``{backbone: {(task, run): record}}``, each record with
-    ``test.episodes``, ``demos.seeds``, ``val.scores``, ``checkpoint`` and ``machine``."""
+    ``test.episodes``, ``demos.seeds``, ``val.scores``, ``checkpoint`` and ``machine``. ``compare``:
+    more ``(a, b)`` pairs whose paired difference ``a − b`` is reported under ``"differences"``
+    (``"a-b"``) when both have runs."""
     out: dict = {"tasks": list(tasks), "baseline": baseline, "backbones": {}, "lift": {}}
     for b in backbones:
         mine = recs.get(b, {})
@@ -103,6 +106,10 @@ def summarise_records(recs: dict[str, dict[tuple[str, int], dict]], backbones: l
         if runs:
             diff = study_stats.paired_difference(scores(recs[b], tasks, runs), scores(recs[baseline], tasks, runs), reps)
             out["lift"][b] = {**diff, "runs": runs}
+    for a, b in compare:
+        if a in out["backbones"] and b in out["backbones"] and (runs := paired_runs(recs[a], recs[b], tasks)):
+            diff = study_stats.paired_difference(scores(recs[a], tasks, runs), scores(recs[b], tasks, runs), reps)
+            out.setdefault("differences", {})[f"{a}-{b}"] = {**diff, "of": a, "over": b, "runs": runs}
     out["targets"] = {b: {"lift": d["delta"] >= TARGETS["min_lift"],
                           "interval_above": d["delta_interval"][0] > TARGETS["min_lift_lower"],
                           "p_improvement": d["p_improvement"] >= TARGETS["min_p_improvement"],
@@ -120,12 +127,14 @@ def markdown(res: dict, labels: dict[str, str] | None = None) -> str:
         cells_ = [format_score(t["mean"], t["interval"]) for t in a["per_task"]]
         lines.append(f"| {labels.get(b, b)} | {len(a['runs'])} | " + " | ".join(cells_) +
                      f" | **{format_score(a['mean'], a['mean_interval'])}** | {format_score(a['iqm'], a['iqm_interval'])} |")
-    for b, d in res["lift"].items():
+    pairs = [(b, res["baseline"], d) for b, d in res["lift"].items()]
+    pairs += [(d["of"], d["over"], d) for d in res.get("differences", {}).values()]
+    for a, b, d in pairs:
         cells_ = [_signed(t["delta"], t["interval"]) for t in d["per_task"]]
         p = d["p_improvement"]
         pi = d.get("p_improvement_interval")
         p_txt = f"P(improvement) {p:.2f}" + (f" [{pi[0]:.2f}, {pi[1]:.2f}]" if pi else "")
-        lines.append(f"| {labels.get(b, b)} − {labels.get(res['baseline'], res['baseline'])} (paired) | {len(d['runs'])} | "
+        lines.append(f"| {labels.get(a, a)} − {labels.get(b, b)} (paired) | {len(d['runs'])} | "
                      + " | ".join(cells_) + f" | **{_signed(d['delta'], d['delta_interval'])}** | {p_txt} |")
     return "\n".join(lines) + "\n"
 

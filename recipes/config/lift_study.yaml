@@ -27,6 +27,7 @@ backbones:                     # column -> init: a shipped name, a save_lavaman 
   scratch: null
   no_language: tiny-tabletop-no-language   # pretrained on the same pairs with empty instructions
 baseline: scratch
+compare: []                    # more paired differences [a, b] (a − b) beside every backbone − baseline, e.g. [[shipped, mae]]
 runs: 3                        # run r: demonstrations r*n_demos ... (r+1)*n_demos - 1 of the store, seed train.seed + r
 n_demos: 10
 steps: 1200
