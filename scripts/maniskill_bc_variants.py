@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from functools import partial
 from pathlib import Path
@@ -22,16 +21,15 @@ from pathlib import Path
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
-from bc_maniskill import ACTION_CODINGS, bc_dataset, coded_dataset, state_index, task_demos  # noqa: E402
-
-from lavaman_rl import keys  # noqa: E402
-from lavaman_rl.envs.maniskill import ManiSkillEnv  # noqa: E402
-from lavaman_rl.evaluate.rollouts import RolloutEvaluator  # noqa: E402
-from lavaman_rl.modules import load_lavaman  # noqa: E402
-from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy, with_action_codec  # noqa: E402
-from lavaman_rl.train.bc import BCConfig, train_bc  # noqa: E402
-from lavaman_rl.transforms import LavaManTransform  # noqa: E402
+from lavaman_rl import keys
+from lavaman_rl.data.bc_samples import bc_dataset
+from lavaman_rl.envs.maniskill import ManiSkillEnv
+from lavaman_rl.evaluate.rollouts import RolloutEvaluator
+from lavaman_rl.modules import load_lavaman
+from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy, with_action_codec
+from lavaman_rl.studies.maniskill_bc import ACTION_CODINGS, coded_dataset, state_index, task_demos
+from lavaman_rl.train.bc import BCConfig, train_bc
+from lavaman_rl.transforms import LavaManTransform
 from lavaman_rl.threads import set_threads
 
 

@@ -1,6 +1,8 @@
-"""ManiSkill behaviour cloning (recipes/bc_maniskill.py): success aggregation with intervals, the transform's
-resize option, BC on planner demos the test makes itself, the rollout evaluator telling a good policy from a
-bad one, and (slow) the recipe end to end."""
+"""ManiSkill behaviour cloning (recipes/bc_maniskill.py, lavaman_rl.studies.maniskill_bc): success
+aggregation with intervals, the study's summary separating a better method over paired seeds, the
+transform's resize option, BC on planner demos the test makes itself, the rollout evaluator telling a good
+policy from a bad one, and (slow) the recipe end to end: records, resume, another controller with action
+chunks and a state-only policy."""
 
 from __future__ import annotations
 
@@ -54,28 +56,33 @@ def test_success_aggregation():
         success_lift({"a": [1]}, {"b": [0]})
 
 
-def test_recipe_summary_pairs_seeds_and_separates_a_better_backbone():
-    from bc_maniskill import results_table, summarise
-
-    def run(b, t, s, outcomes):
-        return {"backbone": b, "task": t, "seed": s, "evals": [{"outcomes": [0] * len(outcomes)}, {"outcomes": outcomes}]}
+def test_study_summary_pairs_seeds_and_separates_a_better_method():
+    from lavaman_rl.studies.maniskill_bc import BCCell, results_table, summarise
 
     tasks = ["PickCube-v1", "PushCube-v1"]
     g = np.random.default_rng(0)
-    draw = lambda p: [int(v) for v in g.random(50) < p]  # noqa: E731
-    runs = [run(b, t, s, draw(p)) for b, p in (("pre", 0.8), ("rand", 0.3), ("state", 0.3)) for t in tasks for s in range(3)]
-    runs.append(run("pre", "PickCube-v1", 3, draw(0.8)))  # a seed without every task is not a run
-    summary = summarise(runs, tasks, [("pre", "rand"), ("rand", "state"), ("pre", "missing")], reps=500)
-    pre = summary["per_backbone"]["pre"]
+
+    def rec(p):
+        return {"test": {"episodes": [{"seed": 200000 + i, "success": bool(g.random() < p)} for i in range(50)]}}
+
+    recs = {BCCell(m, None, t, 30, s): rec(p) for m, p in (("pretrained", 0.8), ("random", 0.3), ("state_only", 0.3))
+            for t in tasks for s in range(3)}
+    recs[BCCell("pretrained", None, "PickCube-v1", 30, 3)] = rec(0.8)  # a seed without every task is not a run
+    recs[BCCell("random", None, "PickCube-v1", 100, 0)] = None  # a cell not run yet
+    res = summarise(recs, tasks, [("pretrained", "random"), ("random", "state_only"), ("pretrained", "absent")], reps=500)
+    assert list(res["budgets"]) == ["30"]
+    b = res["budgets"]["30"]
+    pre = b["per_method"]["pretrained"]
     assert pre["seeds"] == [0, 1, 2] and pre["PickCube-v1"]["episodes"] == 150
-    assert pre["average"]["interval"][0] > summary["per_backbone"]["rand"]["average"]["interval"][1]
-    lifts = {(d["of"], d["over"]): d for d in summary["lifts"]}
-    assert set(lifts) == {("pre", "rand"), ("rand", "state")}  # a pair with a backbone that did not run is left out
-    assert lifts["pre", "rand"]["delta_interval"][0] > 20 and lifts["pre", "rand"]["p_improvement"] == 1.0
-    lo, hi = lifts["rand", "state"]["delta_interval"]
+    assert pre["average"]["interval"][0] > b["per_method"]["random"]["average"]["interval"][1]
+    lifts = {(d["of"], d["over"]): d for d in b["lifts"]}
+    assert set(lifts) == {("pretrained", "random"), ("random", "state_only")}  # a method that did not run is left out
+    assert lifts["pretrained", "random"]["delta_interval"][0] > 20 and lifts["pretrained", "random"]["p_improvement"] == 1.0
+    lo, hi = lifts["random", "state_only"]["delta_interval"]
     assert lo < 0 < hi
-    table = results_table(summary, tasks)
-    assert "| pre | " in table and "lift: pre − rand (paired, P(improvement) 1.00)" in table and "over 3 seed(s)" in table
+    table = results_table(res, {"PickCube-v1": "PickCube"})
+    assert "| pretrained (3 seeds) | " in table and "pretrained − random (paired, P(improvement) 1.00)" in table
+    assert "### 30 demonstrations per task" in table and "| PickCube |" in table
 
 
 def test_transform_resize_option(tiny):
@@ -117,7 +124,8 @@ def test_bc_and_evaluation_on_planned_demos(tiny):
     with the feature transform run in the slow end-to-end test)."""
     from functools import partial
 
-    from bc_maniskill import bc_dataset, check_actions
+    from lavaman_rl.data.bc_samples import bc_dataset
+    from lavaman_rl.studies.maniskill_bc import check_actions
 
     from lavaman_rl.envs.maniskill import ManiSkillEnv
     from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
@@ -235,43 +243,49 @@ def test_mlp_reads_only_its_state_entries():
 
 
 @pytest.mark.slow
-def test_recipe_end_to_end(tmp_path):
+def test_recipe_end_to_end_writes_records_and_resumes_from_them(tmp_path):
     from lavaman_rl.viz.rerun_log import entities
 
     out = tmp_path / "run"
-    cmd = [sys.executable, str(REPO / "recipes" / "bc_maniskill.py"), f"out={out}", "tasks=[PushCube-v1]",
-           "demos.per_task=1", "image_size=[32,32]", "bc.steps=20", "bc.eval_every=20", "eval.episodes=2",
-           "eval.record=1", "eval.max_steps=20", "threads=1"]
-    subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
-    res = json.loads((out / "results.json").read_text())
-    assert len(res["runs"]) == 2 and res["planner"]["PushCube-v1"]["saved"] == 1
-    per = res["summary"]["per_backbone"]
-    assert set(per) == {"LaVA-Man tiny-tabletop", "random init"} and per["random init"]["PushCube-v1"]["episodes"] == 2
-    assert res["backbone_image_size"] == [160, 80]
-    assert (out / "success.png").is_file() and "lift" in (out / "table.md").read_text()
-    ents = entities(out / "rollouts.rrd")
-    assert {"/random_init/PushCube-v1/seed0/ep0/base_camera", "/random_init/PushCube-v1/seed0/ep0/success"} <= ents
-    # a rerun reuses the demos and the runs
-    subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
-    again = json.loads((out / "results.json").read_text())
-    assert again["summary"] == res["summary"] and again["planner"]["PushCube-v1"]["tried"] == res["planner"]["PushCube-v1"]["tried"]
+    cmd = [sys.executable, str(REPO / "recipes" / "bc_maniskill.py"), f"out={out}", "tasks=[PushCube-v1]", "budgets=[1]",
+           "image_size=[32,32]", "bc.steps=20", "bc.eval_every=10", "eval.n_val=1", "eval.n_test=2", "eval.max_steps=20",
+           "threads=1"]
+    done = subprocess.run(cmd, check=True, cwd=REPO, timeout=3000, capture_output=True, text=True)
+    assert "Exception ignored" not in done.stderr  # every Rerun stream released before the interpreter exits
+    rec = json.loads((out / "records" / "1demos" / "pretrained" / "PushCube-v1" / "seed0.json").read_text())
+    assert rec["demos"]["seeds"] == [0] and set(rec["val"]["success"]) == {"10", "20"} and rec["checkpoint"] in (10, 20)
+    assert [e["seed"] for e in rec["test"]["episodes"]] == [200000, 200001]
+    res = json.loads((out / "records" / "results.json").read_text())
+    per = res["budgets"]["1"]["per_method"]
+    assert set(per) == {"pretrained", "random"} and per["random"]["PushCube-v1"]["episodes"] == 2
+    assert (out / "records" / "curve.png").is_file() and "pretrained − random" in (out / "records" / "table.md").read_text()
+    ents = entities(out / "rollouts" / "1demos__random__PushCube-v1__seed0.rrd")
+    assert {"/random/PushCube-v1/seed0/ep0/base_camera", "/random/PushCube-v1/seed0/ep0/success"} <= ents
+    # a rerun trains nothing: the records are read back
+    stamp = (out / "records" / "1demos" / "pretrained" / "PushCube-v1" / "seed0.json").stat().st_mtime_ns
+    subprocess.run(cmd, check=True, cwd=REPO, timeout=3000, capture_output=True)
+    assert (out / "records" / "1demos" / "pretrained" / "PushCube-v1" / "seed0.json").stat().st_mtime_ns == stamp
+    status = subprocess.run([*cmd, "action=status"], check=True, cwd=REPO, capture_output=True, text=True).stdout
+    assert "done  1demos/random/PushCube-v1/seed0" in status and "2 done" in status
 
 
 @pytest.mark.slow
 def test_recipe_with_the_end_effector_controller_action_chunks_and_a_state_only_policy(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, str(REPO / "recipes" / "bc_maniskill.py"), f"out={out}", "tasks=[PushCube-v1]",
-           "demos.per_task=1", "image_size=[32,32]", "bc.steps=20", "bc.eval_every=20", "eval.episodes=2",
-           "eval.record=1", "eval.max_steps=20", "threads=1", "control_mode=pd_ee_delta_pos", "action=absolute",
-           "obs_horizon=2", "pred_horizon=4", "act_horizon=2", "methods=[pretrained,state_only]"]
+    cmd = [sys.executable, str(REPO / "recipes" / "bc_maniskill.py"), f"out={out}", "tasks=[PushCube-v1]", "budgets=[1]",
+           "image_size=[32,32]", "bc.steps=20", "bc.eval_every=20", "eval.n_val=1", "eval.n_test=2", "eval.max_steps=20",
+           "threads=1", "control_mode=pd_ee_delta_pos", "action_coding=absolute", "obs_horizon=2", "pred_horizon=4",
+           "act_horizon=2", "methods=[pretrained,state_only]", "record=false"]
     subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
-    res = json.loads((out / "results.json").read_text())
-    assert set(res["summary"]["per_backbone"]) == {"LaVA-Man tiny-tabletop", "state only"}
-    assert [(d["of"], d["over"]) for d in res["summary"]["lifts"]] == [("LaVA-Man tiny-tabletop", "state only")]
+    res = json.loads((out / "records" / "results.json").read_text())
+    b = res["budgets"]["1"]
+    assert set(b["per_method"]) == {"pretrained", "state_only"}
+    assert [(d["of"], d["over"]) for d in b["lifts"]] == [("pretrained", "state_only")]
     metas = [json.loads(p.read_text()) for p in (out / "demos" / "PushCube-v1@pd_ee_delta_pos" / "episodes").glob("*/meta.json")]
     assert [m["control_mode"] for m in metas] == ["pd_ee_delta_pos"]
-    assert sorted(p.name for p in (out / "runs").iterdir()) == [
-        "LaVA_Man_tiny_tabletop__PushCube-v1__absolute__no_qvel__pd_ee_delta_pos__h2k4x2__s0.json",
-        "state_only__PushCube-v1__absolute__no_qvel__pd_ee_delta_pos__h2k4x2__s0.json"]
-    bad = subprocess.run([*cmd, "action=joint_delta"], cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert bad.returncode != 0 and "use action=absolute" in bad.stderr
+    rec = json.loads((out / "records" / "1demos" / "state_only" / "PushCube-v1" / "seed0.json").read_text())
+    assert rec["init_sha256"] is None and rec["settings"]["pred_horizon"] == 4
+    bad = subprocess.run([*cmd, "action_coding=joint_delta"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "use action_coding=absolute" in bad.stderr
+    other = subprocess.run([*cmd, "pred_horizon=8"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert other.returncode != 0 and "recorded with other settings" in other.stderr  # a record is never mixed in

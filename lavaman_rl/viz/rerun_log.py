@@ -96,7 +96,11 @@ class RerunLog:
         self.rec.log(entity, self._rr.TextDocument(plain_text(text)))
 
     def close(self) -> None:
-        self.rec.flush(blocking=True)
+        """Flush the file and release the stream (now, not at interpreter exit, when Rerun's own
+        bindings may already be gone); closing twice is a no-op."""
+        if self.rec is not None:
+            self.rec.flush(blocking=True)
+            self.rec = None
 
     def __enter__(self) -> "RerunLog":
         return self

@@ -1,16 +1,21 @@
-# ManiSkill3 behaviour cloning on frozen LaVA-Man features (recipes/bc_maniskill.py).
-#   python recipes/bc_maniskill.py                                         # 10 planner demos per task, 1 BC seed, 20 rollouts
-#   python recipes/bc_maniskill.py backbone_ckpt=DIR                       # a save_lavaman directory instead of the shipped weights
-#   python recipes/bc_maniskill.py demos.per_task=100 seeds='[0,1,2]' eval.episodes=100 bc.steps=20000
-# Re-running with the same `out` reuses the demos (and the seeds already tried) and every finished BC run.
+# ManiSkill3 behaviour cloning on frozen LaVA-Man features, one committed record per cell (recipes/bc_maniskill.py).
+#   python recipes/bc_maniskill.py                                     # run the cells without a record
+#   python recipes/bc_maniskill.py action=status                       # cells done / left, wall time, estimate
+#   python recipes/bc_maniskill.py action=aggregate                    # tables and plots from the records only
+#   python recipes/bc_maniskill.py "only=['10demos/random/*']"         # a subset (fnmatch on <n>demos/<method>/<task>/seed<s>)
 defaults:
-  - bc@bc: base               # the schema of `bc` (BCConfig, lavaman_rl.train.configs); its seed is each run's of `seeds`
+  - bc@bc: base               # the schema of `bc` (BCConfig, lavaman_rl.train.configs); a cell trains with bc.seed + its seed
   - _self_
+action: run                  # run | status | aggregate
 out: runs/bc_maniskill
+records: ${out}/records      # <n>demos/<method>/<task>/seed<s>.json; the grasping study's are docs/results/maniskill_bc
+work: ${out}                 # demos/, rollouts/ (scratch, never needed once a record is written)
+only: null
 tasks: [PickCube-v1, StackCube-v1, PushCube-v1]
-seeds: [0]                   # BC seeds (policy init and minibatch order)
+methods: [pretrained, random]  # pretrained: backbone_ckpt; random: its architecture randomly initialised; state_only: no image
+budgets: [10]                # demonstrations per task (a curve: [30, 100, 300])
+seeds: 1                     # BC seeds per cell (the statistics' runs)
 backbone_ckpt: tiny-tabletop # shipped weights (lavaman_rl.modules.zoo) or a save_lavaman directory
-methods: [pretrained, random]  # pretrained: the backbone above; random: the same architecture randomly initialised; state_only: no image
 random_init_seed: 12345
 image_size: [128, 128]       # ManiSkill base_camera render size (H, W), of the demos and of the evaluation env
 # What the backbone sees: "model" resizes every frame to the backbone's pretraining size
@@ -19,49 +24,47 @@ image_size: [128, 128]       # ManiSkill base_camera render size (H, W), of the 
 # as it is (the position grid is interpolated); or [H, W], multiples of the patch size.
 backbone_image_size: model
 pool: mean                   # fused-token pooling of the feature transform: mean | mean_max
-# What the MLP regresses (each component standardised over the demo steps): joint_delta = every arm-joint
-# target minus that joint's position, the gripper as it is; absolute = the demos' actions as recorded.
-# The env always receives absolute pd_joint_pos targets (docs/maniskill.md, "Actions").
-action: joint_delta
 # The controller of the demos and of the evaluation env: pd_joint_pos (the planner's own), or one that
 # ManiSkill's BC / diffusion-policy baselines use (pd_ee_delta_pos, pd_ee_delta_pose), into which each
-# planned demo is replayed (ManiSkillEnv.demo; then action=absolute: the actions are deltas already).
+# planned demo is replayed (ManiSkillEnv.demo).
 control_mode: pd_joint_pos
+# What the MLP regresses (each component standardised over the demo steps): joint_delta = every arm-joint
+# target minus that joint's position, the gripper as it is (pd_joint_pos only); absolute = the demos'
+# actions as recorded (an end-effector controller's normalised deltas).
+action_coding: joint_delta
+# State parts (env.state_layout) the MLP does not see. Without the joint velocities, as in R3M's
+# proprioception (joint positions): with them the policy copies the demos' velocities and drifts
+# (docs/maniskill.md, "What makes it learn").
+state_exclude: [qvel]
 # Observation history and action chunks (ManiSkill's diffusion-policy baseline: 2, 16, 8): the MLP reads
 # the last obs_horizon observations and predicts pred_horizon actions, of which act_horizon are executed
 # before it predicts again. 1, 1, 1: one observation, one action.
 obs_horizon: 1
 pred_horizon: 1
 act_horizon: 1
-# State parts (env.state_layout) the MLP does not see. Without the joint velocities, as in R3M's
-# proprioception (joint positions): with them the policy copies the demos' velocities and drifts
-# (docs/maniskill.md, "What makes it learn").
-state_exclude: [qvel]
-threads: 2
-rrd: rollouts.rrd            # Rerun file (under out) of the final evaluations' first episodes
+workers: 1                   # cells at once (processes)
+threads: 1                   # torch threads per cell
+record: true                 # each cell's first test episode to ${work}/rollouts/<cell>.rrd
 
 demos:
-  root: null                 # directory with <task>/episodes (recipes/generate_maniskill_demos.py out=ROOT/<task>); null: ${out}/demos
-  per_task: 10               # successful motion-planned demonstrations per task
-  seed0: 0                   # demo scenes seed0, seed0 + 1, ... until per_task succeed
+  root: null                 # directory with <task>[@<control_mode>]/episodes; null: ${work}/demos
+  seed0: 0                   # demo scenes seed0, seed0 + 1, ... until the largest budget succeeds
   max_tries: 40              # scenes tried per task at most
 
-bc:
+bc:                          # BCConfig: val evaluations every eval_every (1,000) steps; the best is tested
   steps: 2000
-  eval_every: 2000           # evaluations during training (the last one is at bc.steps)
 
 eval:
-  episodes: 20               # rollouts per (backbone, task, BC seed) and evaluation
-  seed0: 100000              # evaluation scenes seed0, seed0 + 1, ... (disjoint from the demo scenes)
+  n_val: 5                   # val episodes per evaluation (scenes 100000 + i); the best checkpoint is tested
+  n_test: 20                 # test episodes, read once per cell (scenes 200000 + i)
   # Steps per rollout: one number, or per task. The motion-planned demos are longer than ManiSkill's
-  # registered 50-step limit (the 10 demos per task of docs/maniskill.md: PickCube 49-88 steps,
-  # PushCube 62-77, StackCube 94-120), so a policy that imitates them needs more.
+  # registered 50-step limit (PickCube 49-88 steps, PushCube 62-77, StackCube 94-120), so a policy
+  # that imitates them needs more.
   max_steps:
     PickCube-v1: 100
     StackCube-v1: 150
     PushCube-v1: 100
     default: 150
-  record: 2                  # episodes of each final evaluation logged to ${rrd}
 
 hydra:
   run:
