@@ -86,25 +86,28 @@ def collect(cfg: DictConfig, todo: list) -> None:
 
 
 def run(cfg: DictConfig) -> None:
+    """Budget by budget, smallest first: the demonstrations its cells need, then its cells (``workers`` at a
+    time), so the small budgets' results land before the large budgets' demonstrations are planned."""
     if cfg.backbone_ckpt is not None and any(m != "state_only" for m in cfg.methods):
         check_backbone_source(cfg.backbone_ckpt, "backbone_ckpt")  # before any demo is planned or policy trained
     maniskill_bc.check_settings(settings(cfg))
     recs = records_of(cfg, study_cells(cfg))
-    todo = [c for c, r in recs.items() if r is None]
-    if not todo:
-        return
-    collect(cfg, todo)
     root = Path(cfg.demos.root) if cfg.demos.root else Path(cfg.work) / "demos"
     kwargs = dict(records=str(cfg.records), demos_root=str(root), settings=settings(cfg), threads=int(cfg.threads),
                   rrd=str(Path(cfg.work) / "rollouts") if cfg.record else None)
+    for n in sorted({c.n_demos for c in recs}):
+        todo = [c for c, r in recs.items() if r is None and c.n_demos == n]
+        if not todo:
+            continue
+        collect(cfg, todo)
 
-    def landed(i: int, rec: dict) -> None:
-        print(f"{todo[i].name}: test {rec['test']['success']:.1f} % (step {rec['checkpoint']}, "
-              f"{sum(rec['wall_s'].values()) / 60:.1f} min)", flush=True)
-        aggregate(cfg)
+        def landed(i: int, rec: dict, todo=todo) -> None:
+            print(f"{todo[i].name}: test {rec['test']['success']:.1f} % (step {rec['checkpoint']}, "
+                  f"{sum(rec['wall_s'].values()) / 60:.1f} min)", flush=True)
+            aggregate(cfg)
 
-    run_tasks(maniskill_bc.run_cell_with, [(c, kwargs) for c in todo], Executor(workers=max(int(cfg.workers), 1)),
-              desc="maniskill cells", on_result=landed)
+        run_tasks(maniskill_bc.run_cell_with, [(c, kwargs) for c in todo], Executor(workers=max(int(cfg.workers), 1)),
+                  desc=f"maniskill cells, {n} demos", on_result=landed)
 
 
 def aggregate(cfg: DictConfig) -> dict:
