@@ -27,10 +27,9 @@ from omegaconf import DictConfig, OmegaConf
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
-from lavaman_rl.evaluate.pretext_metrics import PretextSpec
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import ablations, fig6_table, grounding_table, kitchen_table, lift_study, reproduce
-from lavaman_rl.studies.replicates import run_replicates, select_cells, study_settings, study_status
+from lavaman_rl.studies.replicates import select_cells, study_settings, study_status
 from lavaman_rl.train.configs import compose_config, register_configs
 
 register_configs()
@@ -181,124 +180,24 @@ def kitchen(cfg: DictConfig) -> None:
 
 
 # -- fig. 6: pretraining ablations (lavaman_rl.studies.fig6_table) ----------------------------------------
-class Fig6:
-    """The Fig. 6 target of a config: the base pretraining config (``fig6.pretrain_overrides`` of
-    ``recipes/config/pretrain_goal_image.yaml``), its variants, the lift study's protocol
-    (``fig6.finetune_config``, composed) and both kinds of cell with their records."""
-
-    def __init__(self, cfg: DictConfig):
-        f = cfg.fig6
-        self.cfg, self.records, self.base_init = cfg, str(cfg.records), str(f.base)
-        self.base = compose_config(CONFIG_DIR, "pretrain_goal_image", list(f.pretrain_overrides))
-        self.variants = ablations.fig6_variants(list(f.mask_ratios), float(self.base.pretrain.mask_ratio))
-        self.lift = compose_config(CONFIG_DIR, str(f.finetune_config), list(f.finetune_overrides))
-        self.settings = study_settings(self.lift)
-        gen = OmegaConf.to_container(self.base.data.generate, resolve=True)
-        self.generate = {k: gen[k] for k in ("train", "heldout", "heldout_inter", "seed", "heldout_seed") if k in gen}
-        self.pretext = dict(OmegaConf.to_container(f.pretext))
-        self.pcells = fig6_table.pretrain_cells(self.variants, self.base_init)
-        lc = self.lift
-        self.fcells = fig6_table.finetune_cells(self.variants, self.records, self.base_init, list(lc.tasks),
-                                                OmegaConf.to_container(lc.demo_task), int(lc.runs), int(lc.n_demos),
-                                                int(lc.steps), int(lc.save_every))
-
-    def pretrain_config(self, v: ablations.Variant, sources: dict | None):
-        vcfg = ablations.variant_config(self.base, v, sources, Path(self.cfg.work) / "fig6" / "variants" / v.name)
-        return OmegaConf.to_object(vcfg.pretrain)
-
-    def pretrain_records(self) -> dict:
-        """``{cell: record or None}``, each record checked against the settings the config asks for now
-        (a no-OOPP variant's source weights from the pair counts its record holds)."""
-        out = {}
-        for c in self.pcells:
-            rec = fig6_table.read_pretrain_record(self.records, c)
-            if rec is not None:
-                v = next(x for x in self.variants if x.name == c.variant)
-                want = fig6_table.pretrain_settings(self.pretrain_config(v, rec["data"]["train"]), int(self.cfg.fig6.end_at),
-                                                    PretextSpec(**self.pretext), self.generate)
-                rec = fig6_table.read_pretrain_record(self.records, c, want)
-            out[c] = rec
-        return out
-
-    def finetune_records(self) -> dict:
-        return {c: fig6_table.read_finetune_record(self.records, self.lift.records, c, **self.settings) for c in self.fcells}
-
-
-def fig6_pretrain(t: Fig6, todo: list) -> None:
-    """The pretraining cells without a record: the pair sets generated (or resumed) once, then one cell
-    per process, ``workers`` at a time."""
-    from lavaman_rl.data.pairs import PairDataset
-    from lavaman_rl.data.sim_pairs import generate_pair_sets
-
-    cfg, data = t.cfg, t.base.data
-    if data.pairs is not None:  # the user's own pair sets (data.pairs / data.heldout of the base)
-        if data.heldout is None:
-            raise ValueError("fig6: with data.pairs in fig6.pretrain_overrides, give data.heldout too (the pretext scores' pairs)")
-        roots = {"train": str(data.pairs), "heldout": str(data.heldout)}
-    else:
-        gen = {**OmegaConf.to_container(data.generate, resolve=True), "workers": max(int(cfg.workers), 1)}
-        roots = {k: str(v) for k, v in generate_pair_sets(gen, Path(cfg.work) / "fig6" / "data").items()}
-    sources = PairDataset(roots["train"]).summary()
-    jobs = []
-    for c in todo:
-        v = next(x for x in t.variants if x.name == c.variant)
-        jobs.append((c, dict(records=t.records, work=str(Path(cfg.work) / "fig6"), pcfg=t.pretrain_config(v, sources),
-                             pair_roots=roots, end_at=int(cfg.fig6.end_at), pretext=t.pretext, generate=t.generate,
-                             threads=int(cfg.threads), switches=ablations.switches(v, sources))))
-
-    def landed(i: int, rec: dict) -> None:
-        g = rec["pretext"]["heldout"]["changed_gain_vs_copy_start"]
-        print(f"fig 6 {todo[i].name}: changed-patch gain vs copy-start {100 * g:.1f} % "
-              f"({sum(rec['wall_s'].values()) / 60:.1f} min)", flush=True)
-
-    run_tasks(fig6_table.run_pretrain_cell_with, jobs, Executor(workers=max(int(cfg.workers), 1)),
-              desc="fig 6 pretraining", on_result=landed)
-
-
 def fig6(cfg: DictConfig) -> None:
-    out = Path(cfg.records) / "fig6"
-    t = Fig6(cfg)
+    """The base pretraining config (``fig6.pretrain_overrides`` of ``pretrain_goal_image.yaml``) and the
+    lift study's protocol (``fig6.finetune_config``), composed, make the target; then run, status or
+    aggregate (``lavaman_rl.studies.fig6_table.Fig6Target``)."""
+    f = cfg.fig6
+    target = fig6_table.Fig6Target(
+        base=compose_config(CONFIG_DIR, "pretrain_goal_image", list(f.pretrain_overrides)),
+        lift=compose_config(CONFIG_DIR, str(f.finetune_config), list(f.finetune_overrides)),
+        base_init=str(f.base), end_at=int(f.end_at), mask_ratios=list(f.mask_ratios),
+        pretext=OmegaConf.to_container(f.pretext), records=str(cfg.records), work=str(cfg.work),
+        demos_root=cfg.demos_root, workers=int(cfg.workers), threads=int(cfg.threads))
     if cfg.action == "run":
-        check_backbone_source(t.base_init, "fig6.base")
-        precs = t.pretrain_records()
-        todo = [c for c in select_cells(t.pcells, cfg.only) if precs[c] is None]
-        if todo:
-            fig6_pretrain(t, todo)
-        ready = {c.variant for c, r in t.pretrain_records().items() if r is not None}
-        recs = t.finetune_records()
-        left = [c for c in select_cells(t.fcells, cfg.only) if recs[c] is None]
-        waiting = [c for c in left if fig6_table.variant_of(c) not in ready]
-        if waiting:
-            print(f"fig 6: {len(waiting)} fine-tuning cells wait for their variant's pretraining cell", flush=True)
-        todo_f = [c for c in left if c not in waiting]
-        if any(c.backbone == fig6_table.BASE_ROW for c in todo_f):
-            raise ValueError(f"fig 6: the base's fine-tuning cells are the lift study's records ({t.lift.records}); "
-                             f"run recipes/lift_study.py for {[c.name for c in todo_f if c.backbone == fig6_table.BASE_ROW]}")
-        demos_root = Path(cfg.demos_root) if cfg.demos_root else Path(cfg.work) / "demos"
-
-        def landed(cells: list, recs_: list[dict]) -> None:
-            for c, rec in zip(cells, recs_):
-                print(f"fig 6 {c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})", flush=True)
-
-        if todo_f:
-            run_replicates(todo_f, out / "finetune", Path(cfg.work) / "fig6" / "finetune", demos_root, **t.settings,
-                           n_val=int(t.lift.eval.n_val), n_test=int(t.lift.eval.n_test), mode=t.lift.mode,
-                           threads=int(cfg.threads), workers=int(cfg.workers), on_result=landed)
-    precs, frecs = t.pretrain_records(), t.finetune_records()
+        check_backbone_source(target.base_init, "fig6.base")
+        target.run(cfg.only)
     if cfg.action == "status":
-        st = fig6_table.status(t.pcells, t.fcells, precs, frecs)
-        print("\n".join(lift_study.status_lines(st, int(cfg.workers), "fig 6 ")))
+        print("\n".join(lift_study.status_lines(target.status(), int(cfg.workers), "fig 6 ")))
         return
-    res = fig6_table.summarise(t.variants, list(t.lift.tasks), {c.variant: r for c, r in precs.items()}, frecs)
-    st = fig6_table.status(t.pcells, t.fcells, precs, frecs)
-    res["status"] = {k: v for k, v in st.items() if k != "rows"}
-    res["config"] = {"fig6": OmegaConf.to_container(cfg.fig6), "finetune": {k: OmegaConf.to_container(t.lift[k])
-                     if OmegaConf.is_config(t.lift[k]) else t.lift[k] for k in ("tasks", "runs", "n_demos", "steps",
-                                                                                "save_every", "eval", "train", "records")}}
-    write_json(res, out / "results.json")
-    atomic_write_text(out / "table.md", ablations.markdown(res))
-    if any(r["finished"] for r in res["variants"]):
-        ablations.plot(res, out / "fig6.png")
+    res = target.aggregate(config={"fig6": OmegaConf.to_container(cfg.fig6)})
     print(ablations.markdown(res))
 
 

@@ -44,7 +44,7 @@ from lavaman_rl.evaluate.pretext_metrics import PretextSpec
 from lavaman_rl.studies.ablations import BASE, Variant, aggregate, check_run_dir, config_diff, score_pretext
 from lavaman_rl.studies.replicates import Replicate, read_record, study_status, weights_sha256
 
-__all__ = ["PretrainCell", "BASE_ROW", "pretrain_cells", "finetune_cells", "weights_dir", "pretrain_record_path",
+__all__ = ["Fig6Target", "PretrainCell", "BASE_ROW", "pretrain_cells", "finetune_cells", "weights_dir", "pretrain_record_path",
            "pretrain_settings", "read_pretrain_record", "read_finetune_record", "lowest_heldout_checkpoint",
            "run_pretrain_cell", "run_pretrain_cell_with", "status", "summarise"]
 
@@ -257,3 +257,146 @@ def summarise(variants: list[Variant], tasks: list[str], precs: dict[str, dict |
     res["pretext_heldout_inter"] = {v: (p["pretext"].get("heldout_inter") if p else None) for v, p in precs.items()}
     res["finetune_statistics"] = ft
     return res
+
+
+class Fig6Target:
+    """Fig. 6 as a target of ``recipes/reproduce.py``: the base pretraining config ``base`` (the composed
+    ``pretrain_goal_image`` config), its variants (``mask_ratios`` for panel (b)), the lift study's
+    composed config ``lift`` (the fine-tuning protocol and where the base's records are), both kinds of
+    cell and their records under ``records/fig6``; scratch under ``work/fig6``."""
+
+    def __init__(self, base, lift, base_init: str, end_at: int, mask_ratios: list[float], pretext: dict,
+                 records: str, work: str, demos_root: str | None = None, workers: int = 1, threads: int = 1):
+        from omegaconf import OmegaConf
+
+        from lavaman_rl.studies.ablations import fig6_variants
+        from lavaman_rl.studies.replicates import study_settings
+
+        self.base, self.lift, self.base_init, self.end_at = base, lift, str(base_init), int(end_at)
+        self.records, self.work, self.workers, self.threads = str(records), Path(work), int(workers), int(threads)
+        self.demos_root = Path(demos_root) if demos_root else self.work / "demos"
+        self.variants = fig6_variants(list(mask_ratios), float(base.pretrain.mask_ratio))
+        self.settings = study_settings(lift)
+        gen = OmegaConf.to_container(base.data.generate, resolve=True)
+        self.generate = {k: gen[k] for k in ("train", "heldout", "heldout_inter", "seed", "heldout_seed") if k in gen}
+        self.pretext = dict(pretext)
+        self.pcells = pretrain_cells(self.variants, self.base_init)
+        self.fcells = finetune_cells(self.variants, self.records, self.base_init, list(lift.tasks),
+                                     OmegaConf.to_container(lift.demo_task), int(lift.runs), int(lift.n_demos),
+                                     int(lift.steps), int(lift.save_every))
+
+    def variant(self, name: str) -> Variant:
+        return next(v for v in self.variants if v.name == name)
+
+    def pretrain_config(self, v: Variant, sources: dict | None):
+        """The variant's ``PretrainConfig`` (``sources``: the training pairs per source, for ``no_oopp``)."""
+        from omegaconf import OmegaConf
+
+        from lavaman_rl.studies.ablations import variant_config
+
+        return OmegaConf.to_object(variant_config(self.base, v, sources, self.work / "fig6" / "variants" / v.name).pretrain)
+
+    def pretrain_records(self) -> dict:
+        """``{cell: record or None}``, each record checked against the settings asked for now (a no-OOPP
+        variant's source weights from the pair counts its record holds)."""
+        out = {}
+        for c in self.pcells:
+            rec = read_pretrain_record(self.records, c)
+            if rec is not None:
+                want = pretrain_settings(self.pretrain_config(self.variant(c.variant), rec["data"]["train"]), self.end_at,
+                                         PretextSpec(**self.pretext), self.generate)
+                rec = read_pretrain_record(self.records, c, want)
+            out[c] = rec
+        return out
+
+    def finetune_records(self) -> dict:
+        return {c: read_finetune_record(self.records, self.lift.records, c, **self.settings) for c in self.fcells}
+
+    def pair_roots(self) -> dict[str, str]:
+        """The pair sets: the base's own ``data.pairs`` / ``data.heldout``, or generated (resumed) once
+        under ``work/fig6/data`` from its ``data.generate``."""
+        from omegaconf import OmegaConf
+
+        from lavaman_rl.data.sim_pairs import generate_pair_sets
+
+        data = self.base.data
+        if data.pairs is not None:
+            if data.heldout is None:
+                raise ValueError("fig6: with data.pairs in fig6.pretrain_overrides, give data.heldout too (the pretext scores' pairs)")
+            return {"train": str(data.pairs), "heldout": str(data.heldout)}
+        gen = {**OmegaConf.to_container(data.generate, resolve=True), "workers": max(self.workers, 1)}
+        return {k: str(v) for k, v in generate_pair_sets(gen, self.work / "fig6" / "data").items()}
+
+    def run_pretraining(self, todo: list[PretrainCell]) -> None:
+        """The pretraining cells ``todo``: one per process, ``workers`` at a time."""
+        from lavaman_rl.data.executors import Executor, run_tasks
+        from lavaman_rl.data.pairs import PairDataset
+        from lavaman_rl.studies.ablations import switches
+
+        roots = self.pair_roots()
+        sources = PairDataset(roots["train"]).summary()
+        jobs = [(c, dict(records=self.records, work=str(self.work / "fig6"),
+                         pcfg=self.pretrain_config(self.variant(c.variant), sources), pair_roots=roots,
+                         end_at=self.end_at, pretext=self.pretext, generate=self.generate, threads=self.threads,
+                         switches=switches(self.variant(c.variant), sources))) for c in todo]
+
+        def landed(i: int, rec: dict) -> None:
+            g = rec["pretext"]["heldout"]["changed_gain_vs_copy_start"]
+            print(f"fig 6 {todo[i].name}: changed-patch gain vs copy-start {100 * g:.1f} % "
+                  f"({sum(rec['wall_s'].values()) / 60:.1f} min)", flush=True)
+
+        run_tasks(run_pretrain_cell_with, jobs, Executor(workers=max(self.workers, 1)), desc="fig 6 pretraining",
+                  on_result=landed)
+
+    def run(self, only=None) -> None:
+        """Every cell matching ``only`` without a record: first the pretraining cells, then the fine-tuning
+        cells of the variants whose weights are committed (the base's are the lift study's: refused here)."""
+        from lavaman_rl.studies.replicates import run_replicates, select_cells
+
+        precs = self.pretrain_records()
+        todo = [c for c in select_cells(self.pcells, only) if precs[c] is None]
+        if todo:
+            self.run_pretraining(todo)
+        ready = {c.variant for c, r in self.pretrain_records().items() if r is not None}
+        recs = self.finetune_records()
+        left = [c for c in select_cells(self.fcells, only) if recs[c] is None]
+        if base := [c.name for c in left if c.backbone == BASE_ROW]:
+            raise ValueError(f"fig 6: the base's fine-tuning cells are the lift study's records ({self.lift.records}); "
+                             f"run recipes/lift_study.py for {base}")
+        waiting = [c for c in left if variant_of(c) not in ready]
+        if waiting:
+            print(f"fig 6: {len(waiting)} fine-tuning cells wait for their variant's pretraining cell", flush=True)
+
+        def landed(cells_: list, recs_: list[dict]) -> None:
+            for c, rec in zip(cells_, recs_):
+                print(f"fig 6 {c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})", flush=True)
+
+        if todo_f := [c for c in left if c not in waiting]:
+            run_replicates(todo_f, Path(self.records) / "fig6" / "finetune", self.work / "fig6" / "finetune",
+                           self.demos_root, **self.settings, n_val=int(self.lift.eval.n_val),
+                           n_test=int(self.lift.eval.n_test), mode=self.lift.mode, threads=self.threads,
+                           workers=self.workers, on_result=landed)
+
+    def status(self) -> dict:
+        return status(self.pcells, self.fcells, self.pretrain_records(), self.finetune_records())
+
+    def aggregate(self, config: dict | None = None) -> dict:
+        """``records/fig6/{results.json, table.md, fig6.png}`` from the records alone; returns the results."""
+        from omegaconf import OmegaConf
+
+        from lavaman_rl.atomic import atomic_write_text
+        from lavaman_rl.studies.ablations import markdown, plot
+
+        precs, frecs = self.pretrain_records(), self.finetune_records()
+        res = summarise(self.variants, list(self.lift.tasks), {c.variant: r for c, r in precs.items()}, frecs)
+        st = status(self.pcells, self.fcells, precs, frecs)
+        res["status"] = {k: v for k, v in st.items() if k != "rows"}
+        lift = {k: OmegaConf.to_container(self.lift[k]) if OmegaConf.is_config(self.lift[k]) else self.lift[k]
+                for k in ("tasks", "runs", "n_demos", "steps", "save_every", "eval", "train", "records")}
+        res["config"] = {**(config or {}), "finetune": lift}
+        out = Path(self.records) / "fig6"
+        write_json(res, out / "results.json")
+        atomic_write_text(out / "table.md", markdown(res))
+        if any(r["finished"] for r in res["variants"]):
+            plot(res, out / "fig6.png")
+        return res
