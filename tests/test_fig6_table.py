@@ -149,7 +149,8 @@ def test_a_half_finished_fig6_reads_the_base_from_the_lift_study_records(tmp_pat
     _reproduce("action=aggregate", f"records={tmp_path}")
     res = json.loads((tmp_path / "fig6" / "results.json").read_text())
     assert res["status"]["done"] == 12 and set(res["missing"]) == {v.name for v in ablations.fig6_variants()}
-    assert "not run" in (tmp_path / "fig6" / "table.md").read_text()
+    table = (tmp_path / "fig6" / "table.md").read_text()
+    assert "| w/o fusion module | not run" in table and "| 0.5 | not run" in table  # a ratio's row is placed before it runs
 
 
 @pytest.mark.slow

@@ -405,6 +405,8 @@ def aggregate(results: dict[str, dict | None], variants: list[Variant], tasks: l
     for v in variants:
         r = results.get(v.name)
         row = {"name": v.name, "label": v.label, "axes": list(v.axes), "finished": r is not None}
+        if "pretrain.mask_ratio" in v.set:  # known before the variant has run (its row's place on panel (b))
+            row["mask_ratio"] = float(v.set["pretrain.mask_ratio"])
         if r is not None:
             row.update(mask_ratio=r["mask_ratio"], switches=r.get("switches", {}), pretext=r["pretext"],
                        pretrain={k: val for k, val in r["pretrain"].items() if k != "pretext_own_masks"},
