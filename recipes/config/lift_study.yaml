@@ -26,8 +26,9 @@ backbones:                     # column -> init: a shipped name, a save_lavaman 
   shipped: tiny-tabletop
   scratch: null
   no_language: tiny-tabletop-no-language   # pretrained on the same pairs with empty instructions
+  mae: tiny-tabletop-mae       # a plain single-image masked autoencoder on the same images (no goal, no language)
 baseline: scratch
-compare: []                    # more paired differences [a, b] (a − b) beside every backbone − baseline, e.g. [[shipped, mae]]
+compare: [[shipped, mae]]      # more paired differences [a, b] (a − b) beside every backbone − baseline: goal-image pretext vs reconstruction
 runs: 3                        # run r: demonstrations r*n_demos ... (r+1)*n_demos - 1 of the store, seed train.seed + r
 n_demos: 10
 steps: 1200
