@@ -31,7 +31,8 @@ import torch
 from lavaman_rl import keys
 from lavaman_rl.core.precision import autocast_dtype, cpu_has_bf16
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, _optimizer, affordance_loss, build_model
+from lavaman_rl.data.affordance_samples import AffordanceDemos
+from lavaman_rl.train.affordance import FinetuneConfig, _optimizer, affordance_loss, build_model
 from lavaman_rl.train.augment import augment_batch
 from lavaman_rl.threads import set_threads
 

@@ -31,7 +31,8 @@ from lavaman_rl.evaluate.tabletop import run_episode, split_episode_scores
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl import keys
 from lavaman_rl.core.metrics_log import read_metrics
-from lavaman_rl.train.affordance import AffordanceDemos, affordance_loss
+from lavaman_rl.data.affordance_samples import AffordanceDemos
+from lavaman_rl.train.affordance import affordance_loss
 from lavaman_rl.threads import set_threads
 
 

@@ -33,7 +33,7 @@ ACTION = "action"  # float32 [*B, A] continuous control (Franka Kitchen)
 AFFORD_PICK = ("affordance", "pick")  # float32 [B, H, W]
 AFFORD_PLACE = ("affordance", "place")  # float32 [B, R, H, W]
 
-# fine-tuning labels of a demonstration step (lavaman_rl.train.affordance.AffordanceDemos)
+# fine-tuning labels of a demonstration step (lavaman_rl.data.affordance_samples.AffordanceDemos)
 LABEL_PICK = ("label", "pick")  # long [B, 2] (row, col) demonstrated pick pixel
 LABEL_PLACE = ("label", "place")  # long [B, 2] (row, col) demonstrated place pixel
 LABEL_ROT = ("label", "rot")  # long [B] rotation bin of place_yaw - pick_yaw

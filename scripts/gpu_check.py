@@ -45,7 +45,8 @@ def pretraining(root: Path, device: str, steps: int) -> dict:
 
 def finetuning(root: Path, device: str, steps: int) -> dict:
     from lavaman_rl.data.collect import collect_oracle_demos
-    from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, build_model, finetune
+    from lavaman_rl.data.affordance_samples import AffordanceDemos
+    from lavaman_rl.train.affordance import FinetuneConfig, build_model, finetune
 
     store = collect_oracle_demos("put-block-in-bowl", "train", 2, root / "demos" / "put-block-in-bowl", progress=False)
     cfg = FinetuneConfig(steps=steps, save_every=steps, batch_size=8, warmup_steps=1, device=device)

@@ -161,7 +161,8 @@ def test_finetune_then_evaluate_one_episode(tmp_path):
     from lavaman_rl.modules import make_lavaman, save_lavaman
     from lavaman_rl.core.checkpoint import list_checkpoints
     from lavaman_rl.core.metrics_log import read_metrics
-    from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig
+    from lavaman_rl.data.affordance_samples import AffordanceDemos
+    from lavaman_rl.train.affordance import FinetuneConfig
 
     store = collect_oracle_demos("put-block-in-bowl", "train", 2, tmp_path / "demos", progress=False)
     assert len(store) == 2 and store.seeds() <= {0, 2, 4, 6}

@@ -13,7 +13,7 @@ from lavaman_rl.core.checkpoint import LEGACY_STATE, STATE, list_checkpoints, sa
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory, one_thread):
     from lavaman_rl.data.collect import collect_oracle_demos
-    from lavaman_rl.train.affordance import AffordanceDemos
+    from lavaman_rl.data.affordance_samples import AffordanceDemos
 
     store = collect_oracle_demos("put-block-in-bowl", "train", 1, tmp_path_factory.mktemp("demos"), progress=False)
     return AffordanceDemos([store])

@@ -11,7 +11,8 @@ from lavaman_rl.modules import load_lavaman, make_lavaman, save_lavaman
 from lavaman_rl.modules.heads.affordance import load_affordance, native_cell_size
 from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.core.metrics_log import read_metrics
-from lavaman_rl.train.affordance import AffordanceDemos, FinetuneConfig, build_model, finetune
+from lavaman_rl.data.affordance_samples import AffordanceDemos
+from lavaman_rl.train.affordance import FinetuneConfig, build_model, finetune
 
 torch.set_num_threads(1)
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"

@@ -173,7 +173,8 @@ def run_replicate(cell: Replicate, records: str | os.PathLike, work: str | os.Pa
     from lavaman_rl.evaluate.tabletop import evaluate_policy
     from lavaman_rl.modules.heads.affordance import load_affordance
     from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
-    from lavaman_rl.train.affordance import AffordanceDemos, build_model, finetune
+    from lavaman_rl.data.affordance_samples import AffordanceDemos
+    from lavaman_rl.train.affordance import build_model, finetune
 
     if (rec := read_record(records, cell, train, model)) is not None:
         return rec

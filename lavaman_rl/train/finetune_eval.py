@@ -16,7 +16,8 @@ from lavaman_rl.evaluate.tabletop import evaluate_policy, load_results, select_c
 from lavaman_rl.modules.heads.affordance import load_affordance
 from lavaman_rl.modules.heads.affordance_policy import AffordancePolicy
 from lavaman_rl.core.checkpoint import list_checkpoints
-from lavaman_rl.train.affordance import AffordanceDemos, build_model, finetune
+from lavaman_rl.data.affordance_samples import AffordanceDemos
+from lavaman_rl.train.affordance import build_model, finetune
 from lavaman_rl.viz.rerun_tabletop import TabletopRecorder
 
 __all__ = ["finetune_and_evaluate"]
