@@ -190,14 +190,15 @@ def fig6(cfg: DictConfig) -> None:
         lift=compose_config(CONFIG_DIR, str(f.finetune_config), list(f.finetune_overrides)),
         base_init=str(f.base), end_at=int(f.end_at), mask_ratios=list(f.mask_ratios),
         pretext=OmegaConf.to_container(f.pretext), records=str(cfg.records), work=str(cfg.work),
-        demos_root=cfg.demos_root, workers=int(cfg.workers), threads=int(cfg.threads))
+        demos_root=cfg.demos_root, workers=int(cfg.workers), threads=int(cfg.threads),
+        config={"fig6": OmegaConf.to_container(cfg.fig6)})
     if cfg.action == "run":
         check_backbone_source(target.base_init, "fig6.base")
         target.run(cfg.only)
     if cfg.action == "status":
         print("\n".join(lift_study.status_lines(target.status(), int(cfg.workers), "fig 6 ")))
         return
-    res = target.aggregate(config={"fig6": OmegaConf.to_container(cfg.fig6)})
+    res = target.aggregate()
     print(ablations.markdown(res))
 
 

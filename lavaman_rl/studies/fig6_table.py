@@ -263,16 +263,19 @@ class Fig6Target:
     """Fig. 6 as a target of ``recipes/reproduce.py``: the base pretraining config ``base`` (the composed
     ``pretrain_goal_image`` config), its variants (``mask_ratios`` for panel (b)), the lift study's
     composed config ``lift`` (the fine-tuning protocol and where the base's records are), both kinds of
-    cell and their records under ``records/fig6``; scratch under ``work/fig6``."""
+    cell and their records under ``records/fig6``; scratch under ``work/fig6``. ``aggregate`` runs after
+    every cell that lands."""
 
     def __init__(self, base, lift, base_init: str, end_at: int, mask_ratios: list[float], pretext: dict,
-                 records: str, work: str, demos_root: str | None = None, workers: int = 1, threads: int = 1):
+                 records: str, work: str, demos_root: str | None = None, workers: int = 1, threads: int = 1,
+                 config: dict | None = None):
         from omegaconf import OmegaConf
 
         from lavaman_rl.studies.ablations import fig6_variants
         from lavaman_rl.studies.replicates import study_settings
 
         self.base, self.lift, self.base_init, self.end_at = base, lift, str(base_init), int(end_at)
+        self.config = dict(config or {})  # the recipe's own settings, written with the results
         self.records, self.work, self.workers, self.threads = str(records), Path(work), int(workers), int(threads)
         self.demos_root = Path(demos_root) if demos_root else self.work / "demos"
         self.variants = fig6_variants(list(mask_ratios), float(base.pretrain.mask_ratio))
@@ -344,6 +347,7 @@ class Fig6Target:
             g = rec["pretext"]["heldout"]["changed_gain_vs_copy_start"]
             print(f"fig 6 {todo[i].name}: changed-patch gain vs copy-start {100 * g:.1f} % "
                   f"({sum(rec['wall_s'].values()) / 60:.1f} min)", flush=True)
+            self.aggregate()
 
         run_tasks(run_pretrain_cell_with, jobs, Executor(workers=max(self.workers, 1)), desc="fig 6 pretraining",
                   on_result=landed)
@@ -370,6 +374,7 @@ class Fig6Target:
         def landed(cells_: list, recs_: list[dict]) -> None:
             for c, rec in zip(cells_, recs_):
                 print(f"fig 6 {c.name}: test {rec['test']['score']:.1f} (checkpoint {rec['checkpoint']})", flush=True)
+            self.aggregate()
 
         if todo_f := [c for c in left if c not in waiting]:
             run_replicates(todo_f, Path(self.records) / "fig6" / "finetune", self.work / "fig6" / "finetune",
@@ -380,7 +385,7 @@ class Fig6Target:
     def status(self) -> dict:
         return status(self.pcells, self.fcells, self.pretrain_records(), self.finetune_records())
 
-    def aggregate(self, config: dict | None = None) -> dict:
+    def aggregate(self) -> dict:
         """``records/fig6/{results.json, table.md, fig6.png}`` from the records alone; returns the results."""
         from omegaconf import OmegaConf
 
@@ -393,7 +398,7 @@ class Fig6Target:
         res["status"] = {k: v for k, v in st.items() if k != "rows"}
         lift = {k: OmegaConf.to_container(self.lift[k]) if OmegaConf.is_config(self.lift[k]) else self.lift[k]
                 for k in ("tasks", "runs", "n_demos", "steps", "save_every", "eval", "train", "records")}
-        res["config"] = {**(config or {}), "finetune": lift}
+        res["config"] = {**self.config, "finetune": lift}
         out = Path(self.records) / "fig6"
         write_json(res, out / "results.json")
         atomic_write_text(out / "table.md", markdown(res))
