@@ -143,3 +143,22 @@ def test_a_planned_demo_replayed_into_the_end_effector_controller_still_solves_i
             env.replay_demo(torch.zeros(3, 4), 0)
     finally:
         env.close()
+
+
+def test_best_on_val_keeps_the_best_evaluation_latest_on_ties_and_restores_it():
+    from lavaman_rl.train.bc import BestOnVal
+
+    net = torch.nn.Linear(1, 1)
+    scores = iter([20.0, 50.0, 50.0, 10.0])
+    best = BestOnVal(net, lambda: {"success": next(scores), "outcomes": []})
+    with pytest.raises(RuntimeError, match="no val evaluation"):
+        best.restore()
+    kept = None
+    for step in (1, 2, 3, 4):
+        with torch.no_grad():
+            net.weight.fill_(float(step))
+        assert best(None, step)["success"] in (20.0, 50.0, 10.0)
+        if step == 3:
+            kept = net.weight.detach().clone()
+    best.restore()
+    assert best.step == 3 and best.success == 50.0 and torch.equal(net.weight, kept)

@@ -19,7 +19,6 @@ baseline row.
 
 from __future__ import annotations
 
-import copy
 import os
 import time
 from dataclasses import asdict, dataclass, replace
@@ -113,7 +112,7 @@ def run_cell(cell: KitchenCell, records: str | os.PathLike, demos_root: str | os
     from lavaman_rl.evaluate.kitchen import KitchenEvaluator
     from lavaman_rl.modules.heads.mlp_policy import make_mlp_policy
     from lavaman_rl.threads import set_threads
-    from lavaman_rl.train.bc import train_bc
+    from lavaman_rl.train.bc import BestOnVal, train_bc
     from lavaman_rl.transforms import LavaManTransform
 
     if (rec := read_record(records, cell, bc, protocol)) is not None:
@@ -131,18 +130,11 @@ def run_cell(cell: KitchenCell, records: str | os.PathLike, demos_root: str | os
     torch.manual_seed(cfg.seed)
     policy = make_mlp_policy(feats.get(("lavaman", "embedding")).shape[-1])
     ev = KitchenEvaluator(model, cell.task, cell.view, pool=protocol["pool"])
-    best = {"success": -1.0}
-
-    def validate(pol, step: int) -> dict:
-        res = ev.evaluate(pol, int(protocol["n_val"]), seed=KITCHEN_VAL_SEED)
-        if res["success"] >= best["success"]:  # the latest on ties
-            best.update(success=res["success"], step=step, state=copy.deepcopy(pol.state_dict()))
-        return {"success": res["success"], "outcomes": res["outcomes"]}
-
+    best = BestOnVal(policy, lambda: ev.evaluate(policy, int(protocol["n_val"]), seed=KITCHEN_VAL_SEED))
     try:
-        rows = train_bc(policy, feats, cfg, evaluate=validate, desc=cell.name)
+        rows = train_bc(policy, feats, cfg, evaluate=best, desc=cell.name)
         t_train = time.time() - t0 - t_feats
-        policy.load_state_dict(best["state"])
+        best.restore()
         test = ev.evaluate(policy, int(protocol["n_test"]), seed=KITCHEN_TEST_SEED)
     finally:
         ev.close()
@@ -155,7 +147,7 @@ def run_cell(cell: KitchenCell, records: str | os.PathLike, demos_root: str | os
         "demo_seeds": [int(m["seed"]) for _, m in demos],
         "val": [{"step": r["step"], "loss": round(float(r["loss"]), 6), "success": r["success"],
                  "outcomes": r["outcomes"]} for r in rows],
-        "checkpoint": best["step"],
+        "checkpoint": best.step,
         "test": [{"seed": KITCHEN_TEST_SEED + i, "success": int(o)} for i, o in enumerate(test["outcomes"])],
         "score": test["success"],
         "machine": {**machine_info(), "precision": "fp32"},  # frozen features and the MLP run in fp32

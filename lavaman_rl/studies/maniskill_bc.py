@@ -18,7 +18,6 @@ run-episode interval (BC seeds as runs), and the paired differences between meth
 
 from __future__ import annotations
 
-import copy
 import os
 import time
 from dataclasses import asdict, dataclass, replace
@@ -235,7 +234,7 @@ def run_cell(cell: BCCell, records: str, demos_root: str, settings: dict, thread
     from lavaman_rl.envs.maniskill import ManiSkillEnv
     from lavaman_rl.evaluate.rollouts import RolloutEvaluator
     from lavaman_rl.threads import set_threads
-    from lavaman_rl.train.bc import BCConfig, train_bc
+    from lavaman_rl.train.bc import BCConfig, BestOnVal, train_bc
     from lavaman_rl.transforms import LavaManTransform
 
     if (rec := read_record(records, cell, settings)) is not None:
@@ -261,18 +260,11 @@ def run_cell(cell: BCCell, records: str, demos_root: str, settings: dict, thread
         torch.manual_seed(cell.seed)
         mlp, samples, policy = build_policy(data, s, index)
         cfg = replace(BCConfig(**s["bc"]), seed=int(s["bc"].get("seed", 0)) + cell.seed)
-        best = {"success": -1.0}
-
-        def validate(_, step: int) -> dict:
-            res = ev.evaluate(policy, int(s["n_val"]), seed=VAL_SEED)
-            if res["success"] >= best["success"]:  # the latest on ties
-                best.update(success=res["success"], step=step, state=copy.deepcopy(mlp.state_dict()))
-            return {"success": res["success"], "outcomes": res["outcomes"]}
-
+        best = BestOnVal(mlp, lambda: ev.evaluate(policy, int(s["n_val"]), seed=VAL_SEED))
         t = time.time()
-        rows = train_bc(mlp, samples, cfg, evaluate=validate, desc=cell.name)
+        rows = train_bc(mlp, samples, cfg, evaluate=best, desc=cell.name)
         wall["train_val_s"] = time.time() - t
-        mlp.load_state_dict(best["state"])
+        best.restore()
         t = time.time()
         on_episode = None
         if rrd:
@@ -289,7 +281,7 @@ def run_cell(cell: BCCell, records: str, demos_root: str, settings: dict, thread
         "demos": {"seeds": [int(m["seed"]) for _, m in demos], "steps": int(data.batch_size[0])},
         "val": {"n_episodes": int(s["n_val"]), "success": {str(r["step"]): r["success"] for r in rows},
                 "loss": {str(r["step"]): r["loss"] for r in rows}},
-        "checkpoint": int(best["step"]),
+        "checkpoint": int(best.step),
         "test": {"success": test["success"], "episodes": [{"seed": TEST_SEED + i, "success": bool(o), "length": int(n)}
                                                           for i, (o, n) in enumerate(zip(test["outcomes"], test["lengths"]))]},
         "machine": {**machine_info(), "threads": int(threads), "precision": "fp32"},

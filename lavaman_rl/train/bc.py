@@ -8,6 +8,7 @@ and appends a JSON line to ``metrics_path``.
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass
 from typing import Callable
@@ -22,7 +23,7 @@ from lavaman_rl.core.device import resolve_device, to_device
 from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.core.sampling import uniform_buffer
 
-__all__ = ["BCConfig", "train_bc"]
+__all__ = ["BCConfig", "BestOnVal", "train_bc"]
 
 
 @dataclass
@@ -89,3 +90,24 @@ def train_bc(policy: TensorDictModule, data: TensorDictBase, cfg: BCConfig,
     if metrics is not None:
         metrics.close()
     return rows
+
+
+class BestOnVal:
+    """``train_bc``'s ``evaluate`` for checkpoint selection on val episodes: ``run_val()`` returns an
+    evaluation ``{"success", "outcomes", ...}``; the state of ``module`` at the best one (the latest on
+    ties) is kept, ``restore()`` loads it back. ``step`` / ``success``: the chosen evaluation."""
+
+    def __init__(self, module: torch.nn.Module, run_val: Callable[[], dict]):
+        self.module, self.run_val = module, run_val
+        self.success, self.step, self.state = -1.0, None, None
+
+    def __call__(self, _policy, step: int) -> dict:
+        res = self.run_val()
+        if res["success"] >= self.success:  # the latest on ties
+            self.success, self.step, self.state = res["success"], step, copy.deepcopy(self.module.state_dict())
+        return {"success": res["success"], "outcomes": res["outcomes"]}
+
+    def restore(self) -> None:
+        if self.state is None:
+            raise RuntimeError("BestOnVal.restore: no val evaluation has run")
+        self.module.load_state_dict(self.state)
