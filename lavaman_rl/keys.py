@@ -54,6 +54,8 @@ FUSED_CLS = ("lavaman", "fused_cls")  # float [B, 1, D] start cls token after fu
 AFFORD_PLACE_PIX = ("affordance", "place_pix")  # long [B, 2] (row, col) argmax of the place map
 GROUNDING_BOX = ("grounding", "box")  # float32 [B, 4] target box, normalised (x1, y1, x2, y2)
 GROUNDING_PRED = ("grounding", "pred")  # float32 [B, 4] predicted box, normalised (x1, y1, x2, y2)
+GROUNDING_TOKEN_LOGITS = ("grounding", "token_logits")  # float32 [B, N] per-token score of holding the referred object's centre
+GROUNDING_TOKEN_BOXES = ("grounding", "token_boxes")  # float32 [B, N, 4] each token's proposed box, normalised xyxy
 GROUNDING_CLUTTER = ("grounding", "clutter")  # long [B] clutter level 0 Minimum, 1 Medium, 2 Maximum
 
 # behaviour cloning with an observation history and action chunks (lavaman_rl.data.bc_samples)

@@ -11,7 +11,7 @@ from lavaman_rl import keys
 from lavaman_rl.data.grounding import OCIDRefDataset, clutter_of, collate, write_ocidref
 from lavaman_rl.evaluate.grounding import accuracy_by_clutter, evaluate_grounding, grounding_table
 from lavaman_rl.modules import make_lavaman
-from lavaman_rl.modules.heads.grounding import BoxHead, box_iou, giou_loss, load_box_head
+from lavaman_rl.modules.heads.grounding import BoxHead, TokenBoxHead, box_iou, giou_loss, load_box_head
 from lavaman_rl.train.grounding import GroundingConfig, train_grounding
 
 COLOURS = {"red": (220, 30, 30), "green": (30, 200, 40), "blue": (30, 40, 220)}
@@ -91,6 +91,26 @@ def test_box_head_outputs_valid_boxes_and_ignores_padding():
     assert torch.allclose(head(fused, text2, mask), box)
 
 
+def test_token_head_boxes_its_best_token_and_ignores_padding():
+    head = TokenBoxHead(32, grid=(3, 4), hidden=16).eval()
+    fused, text = torch.randn(2, 12, 32), torch.randn(2, 5, 32)
+    mask = torch.tensor([[1, 1, 0, 0, 0], [1, 1, 1, 1, 1]], dtype=torch.bool)
+    box, logits, token_boxes = head(fused, text, mask)
+    best = logits.argmax(1)
+    assert torch.equal(box, token_boxes[torch.arange(2), best])
+    centre = (token_boxes[..., :2] + token_boxes[..., 2:]) / 2  # within one cell of the token's own cell centre
+    assert ((centre - head.centres).abs() <= head.cell + 1e-6).all()
+    text2 = text.clone()
+    text2[~mask] = 100.0
+    assert torch.allclose(head(fused, text2, mask)[0], box)
+    with_cls = torch.cat([torch.randn(2, 1, 32), fused], 1)  # a leading cls token is dropped
+    assert torch.equal(head(with_cls, text, mask)[0], box)
+    with pytest.raises(ValueError, match="3x4 patch grid"):
+        head(torch.randn(2, 10, 32), text, mask)
+    # the target token is the cell holding the box centre (row-major)
+    assert head.target_token(torch.tensor([[0.0, 0.0, 0.2, 0.2], [0.5, 0.4, 1.0, 0.5]])).tolist() == [0, 7]
+
+
 def test_simulated_scene_boxes_and_unique_expressions():
     from lavaman_rl.envs.oopp import default_library
     from lavaman_rl.envs.oopp import language
@@ -110,15 +130,15 @@ def test_simulated_scene_boxes_and_unique_expressions():
         assert not any(set(named) & set(language.referring_forms(o.inst)) for o in others), phrase
 
 
-@pytest.mark.parametrize("fusion_block", ["cross", "biattn"])  # biattn: text kept at its own width (ref, b16)
-def test_short_training_learns_to_ground(tmp_path, fusion_block):
+@pytest.mark.parametrize("fusion_block,head", [("cross", "pool"), ("biattn", "pool"), ("cross", "token")])
+def test_short_training_learns_to_ground(tmp_path, fusion_block, head):  # biattn: text kept at its own width (ref, b16)
     torch.manual_seed(0)
     _squares_dataset(tmp_path, "train", 40, seed=1)
     _squares_dataset(tmp_path, "val", 8, seed=2)
     model = make_lavaman("tiny", image_size=(48, 64), patch_size=8, fusion_block=fusion_block)
     train = OCIDRefDataset(tmp_path, "train", image_size=(48, 64))
     val = OCIDRefDataset(tmp_path, "val", image_size=(48, 64))
-    cfg = GroundingConfig(steps=250, batch_size=32, lr=2e-3, log_every=10)
+    cfg = GroundingConfig(steps=250, batch_size=32, lr=2e-3, log_every=10, head=head)
     backbone, head = train_grounding(model, train, cfg, tmp_path / "run")
     rows = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["loss"] < 0.6 * rows[0]["loss"]

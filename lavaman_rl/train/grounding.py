@@ -3,7 +3,9 @@
 The backbone is text + start encoder + fusion (``encoder_fusion``); the box head regresses the
 referred object's box from the fused tokens. As in the Voltron evaluation protocol the paper uses,
 the backbone is frozen by default, so its features are computed once per example and cached; with
-``freeze_backbone=False`` the backbone is fine-tuned too. Loss: L1 + GIoU on normalised xyxy boxes.
+``freeze_backbone=False`` the backbone is fine-tuned too. The head (``head``: ``pool`` or ``token``,
+``lavaman_rl.modules.heads.grounding``) owns its loss (L1 + GIoU on normalised xyxy boxes; the token
+head adds the cross-entropy of its token scores).
 Metric: accuracy at IoU >= 0.25 per clutter level (``lavaman_rl.evaluate.grounding``).
 """
 
@@ -18,13 +20,12 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from lavaman_rl import keys
 from lavaman_rl.core.metrics_log import MetricsLog
 from lavaman_rl.core.sampling import uniform_buffer
 from lavaman_rl.data.grounding import backbone_features, collate
 from lavaman_rl.core.device import resolve_device, to_device
 from lavaman_rl.modules import encoder_fusion, save_lavaman
-from lavaman_rl.modules.heads.grounding import giou_loss, make_box_head, save_box_head
+from lavaman_rl.modules.heads.grounding import make_grounding_head, save_box_head
 
 @dataclass
 class GroundingConfig:
@@ -33,15 +34,12 @@ class GroundingConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     giou_weight: float = 1.0
+    head: str = "pool"  # "pool" (BoxHead: one text query pools the tokens) | "token" (TokenBoxHead: every token scored and boxed)
     hidden: int = 256
     freeze_backbone: bool = True
     seed: int = 0
     log_every: int = 50
     device: str = "auto"  # "auto" (CUDA when present) | "cpu" | "cuda[:i]"
-
-
-def box_loss(pred: torch.Tensor, target: torch.Tensor, giou_weight: float) -> torch.Tensor:
-    return torch.nn.functional.l1_loss(pred, target) + giou_weight * giou_loss(pred, target)
 
 
 def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.PathLike | None = None):
@@ -52,8 +50,7 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
     device = resolve_device(cfg.device)
     model.to(device)
     backbone = encoder_fusion(model)
-    c = model.config  # FUSED_TEXT: projected to the width by the "cross" fusion, at the text width by "biattn"
-    head = make_box_head(c.width, hidden=cfg.hidden, text_width=c.width if c.fusion_block == "cross" else c.text_dim).to(device)
+    head = make_grounding_head(cfg.head, model.config, hidden=cfg.hidden).to(device)
     params = list(head.parameters())
     if cfg.freeze_backbone:
         backbone.eval()
@@ -79,8 +76,7 @@ def train_grounding(model, train_set, cfg: GroundingConfig, out_dir: str | os.Pa
         else:
             idx = batches.sample()["example"].tolist()
             td = backbone(to_device(collate([train_set[int(i)] for i in idx]), device))
-        pred = head(td).get(keys.GROUNDING_PRED)
-        loss = box_loss(pred, td.get(keys.GROUNDING_BOX), cfg.giou_weight)
+        loss = head.module.loss(head(td), cfg.giou_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

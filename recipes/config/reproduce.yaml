@@ -11,7 +11,7 @@
 defaults:
   - backbone@model: tiny_cpu   # scratch backbone (the shape of the shipped weights)
   - finetune@train: base       # the schema of `train` (FinetuneConfig)
-  - grounding@grounding.train: base   # the schema of `grounding.train` (GroundingConfig: frozen backbone, 600 steps)
+  - grounding@grounding.train: base   # the schema of `grounding.train` (GroundingConfig: frozen backbone)
   - bc@kitchen.bc: base        # the schema of `kitchen.bc` (BCConfig: R3M's MLP, Adam 1e-3, batch 32)
   - pretext@fig6.pretext: base # the schema of `fig6.pretext` (PretextSpec: goal mask 0.95 for every variant, start whole, every held-out pair)
   - _self_
@@ -41,9 +41,12 @@ train:                         # FinetuneConfig (steps / save_every / seed per r
 grounding:                     # table=3a (lavaman_rl.studies.grounding_table): rows x seeds, records table3a/<row>/seed<s>.json
   text_only: shipped           # a row with these weights and every image grey: what the instruction alone locates
   seeds: 3
+  train:                       # GroundingConfig: the token head on frozen fused tokens (docs/reproduce.md, "Does the head learn here?")
+    head: token
+    steps: 3000
   data:                        # simulated OCID-style scenes, the same for every cell (rendered once into ${work}/grounding)
-    train_scenes: 240
-    eval_scenes: 90
+    train_scenes: 2400
+    eval_scenes: 300
     per_scene: 3
     object_split: train
     scratch_like: tiny-tabletop  # the random-init row has this architecture
