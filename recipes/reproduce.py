@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from lavaman_rl.atomic import atomic_write_text
 from lavaman_rl.modules.zoo import check_backbone_source
 from lavaman_rl.data.executors import Executor, run_tasks
+from lavaman_rl.evaluate import results
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies import ablations, fig6_table, grounding_table, kitchen_table, lift_study, reproduce
 from lavaman_rl.studies.replicates import select_cells, study_settings, study_status
@@ -127,6 +128,9 @@ def grounding(cfg: DictConfig) -> None:
                      "grounding": OmegaConf.to_container(cfg.grounding)}
     write_json(res, out / "results.json")
     atomic_write_text(out / "table.md", grounding_table.markdown(res) + "\n")
+    if res["rows"]:
+        results.plot_bars(res, out / "table3a.png", "accuracy at IoU ≥ 0.25", scale=0.01,
+                          title="Table 3a (simulated OCID-style scenes): 95 % seed-expression intervals; dots: one seed each")
     print(grounding_table.markdown(res))
 
 
@@ -176,6 +180,11 @@ def kitchen(cfg: DictConfig) -> None:
                      "kitchen": OmegaConf.to_container(cfg.kitchen)}
     write_json(res, out / "results.json")
     atomic_write_text(out / "table.md", kitchen_table.markdown(res) + "\n")
+    if res["rows"]:
+        from lavaman_rl.evaluate.kitchen import TABLE_COLUMNS
+
+        results.plot_bars(res, out / "table3b.png", "test success (%)", TABLE_COLUMNS,
+                          title="Table 3b (Franka Kitchen): 95 % run-episode intervals; dots: one view × seed each")
     print(kitchen_table.markdown(res))
 
 

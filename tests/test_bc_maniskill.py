@@ -72,16 +72,16 @@ def test_study_summary_pairs_seeds_and_separates_a_better_method():
     res = summarise(recs, tasks, [("pretrained", "random"), ("random", "state_only"), ("pretrained", "absent")], reps=500)
     assert list(res["budgets"]) == ["30"]
     b = res["budgets"]["30"]
-    pre = b["per_method"]["pretrained"]
-    assert pre["seeds"] == [0, 1, 2] and pre["PickCube-v1"]["episodes"] == 150
-    assert pre["average"]["interval"][0] > b["per_method"]["random"]["average"]["interval"][1]
-    lifts = {(d["of"], d["over"]): d for d in b["lifts"]}
+    pre = b["rows"]["pretrained"]
+    assert pre["runs"] == [0, 1, 2] and pre["n_episodes"] == [50, 50]
+    assert pre["interval"][0] > b["rows"]["random"]["interval"][1]
+    lifts = {(d["of"], d["over"]): d for d in b["differences"].values()}
     assert set(lifts) == {("pretrained", "random"), ("random", "state_only")}  # a method that did not run is left out
-    assert lifts["pretrained", "random"]["delta_interval"][0] > 20 and lifts["pretrained", "random"]["p_improvement"] == 1.0
-    lo, hi = lifts["random", "state_only"]["delta_interval"]
+    assert lifts["pretrained", "random"]["interval"][0] > 20 and lifts["pretrained", "random"]["p_improvement"] == 1.0
+    lo, hi = lifts["random", "state_only"]["interval"]
     assert lo < 0 < hi
     table = results_table(res, {"PickCube-v1": "PickCube"})
-    assert "| pretrained (3 seeds) | " in table and "pretrained − random (paired, P(improvement) 1.00)" in table
+    assert "| pretrained | 3 | " in table and "| pretrained − random (paired) | 3 | " in table and "P(improvement) 1.00" in table
     assert "### 30 demonstrations per task" in table and "| PickCube |" in table
 
 
@@ -256,8 +256,8 @@ def test_recipe_end_to_end_writes_records_and_resumes_from_them(tmp_path):
     assert rec["demos"]["seeds"] == [0] and set(rec["val"]["success"]) == {"10", "20"} and rec["checkpoint"] in (10, 20)
     assert [e["seed"] for e in rec["test"]["episodes"]] == [200000, 200001]
     res = json.loads((out / "records" / "results.json").read_text())
-    per = res["budgets"]["1"]["per_method"]
-    assert set(per) == {"pretrained", "random"} and per["random"]["PushCube-v1"]["episodes"] == 2
+    per = res["budgets"]["1"]["rows"]
+    assert set(per) == {"pretrained", "random"} and per["random"]["n_episodes"] == [2]
     assert (out / "records" / "curve.png").is_file() and "pretrained − random" in (out / "records" / "table.md").read_text()
     ents = entities(out / "rollouts" / "1demos__random__PushCube-v1__seed0.rrd")
     assert {"/random/PushCube-v1/seed0/ep0/base_camera", "/random/PushCube-v1/seed0/ep0/success"} <= ents
@@ -279,8 +279,8 @@ def test_recipe_with_the_end_effector_controller_action_chunks_and_a_state_only_
     subprocess.run(cmd, check=True, cwd=REPO, timeout=3000)
     res = json.loads((out / "records" / "results.json").read_text())
     b = res["budgets"]["1"]
-    assert set(b["per_method"]) == {"pretrained", "state_only"}
-    assert [(d["of"], d["over"]) for d in b["lifts"]] == [("pretrained", "state_only")]
+    assert set(b["rows"]) == {"pretrained", "state_only"}
+    assert [(d["of"], d["over"]) for d in b["differences"].values()] == [("pretrained", "state_only")]
     metas = [json.loads(p.read_text()) for p in (out / "demos" / "PushCube-v1@pd_ee_delta_pos" / "episodes").glob("*/meta.json")]
     assert [m["control_mode"] for m in metas] == ["pd_ee_delta_pos"]
     rec = json.loads((out / "records" / "1demos" / "state_only" / "PushCube-v1" / "seed0.json").read_text())

@@ -17,7 +17,7 @@ from lavaman_rl.studies import grounding_table as gt
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = {"train_scenes": 3, "eval_scenes": 3, "per_scene": 2, "object_split": "train", "scratch_like": "tiny-tabletop"}
-TRAIN = {"steps": 6, "batch_size": 4, "log_every": 3}
+TRAIN = {"head": "token", "steps": 6, "batch_size": 4, "log_every": 3}  # the head of the config's Table 3a
 
 
 def test_cells_add_a_text_only_row_with_the_named_weights():
@@ -62,17 +62,18 @@ def test_summary_separates_a_better_row_and_pairs_the_difference(tmp_path):
         _record(tmp_path, c, rng.random(60) < p, clutter)
     res = gt.summarise(cells, tmp_path, "scratch", TRAIN, DATA)
     good, base = res["rows"]["good"], res["rows"]["scratch"]
-    assert good["n_seeds"] == 3 and good["n_expressions"] == 60
-    assert good["Total"]["interval"][0] > base["Total"]["interval"][1]  # the intervals separate
-    d = res["difference"]["good"]
+    assert good["n_runs"] == 3 and good["n_episodes"] == [20, 20, 20]  # expressions per clutter level
+    assert good["interval"][0] > base["interval"][1]  # the Total's intervals separate
+    d = res["differences"]["good-scratch"]
     assert d["interval"][0] > 0 and d["p_improvement"] == 1.0
-    assert all(good[lvl]["mean"] > base[lvl]["mean"] for lvl in ("Minimum", "Medium", "Maximum"))
+    assert all(good["per_task"][lvl]["mean"] > base["per_task"][lvl]["mean"] for lvl in ("Minimum", "Medium", "Maximum"))
     md = gt.markdown(res)
     assert "| good | 3 |" in md and "paper: LaVA-Man" in md
-    # a row missing a seed is left out, and counted as left
+    # a row missing a seed has one run fewer, the difference is over the seeds both have, the seed counts as left
     gt.record_path(tmp_path, cells[-1]).unlink()
     res = gt.summarise(cells, tmp_path, "scratch", TRAIN, DATA)
-    assert "scratch" not in res["rows"] and res["status"] == {"done": 5, "left": 1}
+    assert res["rows"]["scratch"]["runs"] == [0, 1] and res["differences"]["good-scratch"]["runs"] == [0, 1]
+    assert res["status"] == {"done": 5, "left": 1}
 
 
 def test_a_record_of_other_settings_is_refused(tmp_path):
@@ -108,4 +109,4 @@ def test_one_tiny_cell_on_the_real_pipeline_and_the_recipe(tmp_path):
     agg = subprocess.run(common + ["action=aggregate"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert agg.returncode == 0, agg.stderr
     res = json.loads((tmp_path / "records" / "table3a" / "results.json").read_text())
-    assert res["rows"]["shipped"]["Total"]["mean"] == pytest.approx(100 * rec["accuracy"]["Total"]["acc"])
+    assert res["rows"]["shipped"]["mean"] == pytest.approx(100 * rec["accuracy"]["Total"]["acc"])

@@ -56,10 +56,10 @@ def test_summary_separates_a_better_row_and_pairs_the_runs(tmp_path):
         _record(tmp_path, c, rng.random(40) < (0.85 if c.backbone == "good" else 0.35))
     res = kt.summarise(cells, tmp_path, "scratch", BC, PROTOCOL)
     good, base = res["rows"]["good"], res["rows"]["scratch"]
-    assert good["n_runs"] == 6 and good["n_episodes"] == 40  # runs = views × seeds
-    assert good["interval"][0] > base["interval"][1]
-    d = res["difference"]["good"]
-    assert d["n_runs"] == 6 and d["interval"][0] > 0 and d["p_improvement"] == 1.0
+    assert good["n_runs"] == 6 and good["n_episodes"] == [40, 40]  # runs = views × seeds
+    assert good["runs"][0] == "left_cap/seed0" and good["interval"][0] > base["interval"][1]
+    d = res["differences"]["good-scratch"]
+    assert len(d["runs"]) == 6 and d["interval"][0] > 0 and d["p_improvement"] == 1.0
     assert all(d["per_task"][t]["delta"] > 0 for t in res["tasks"])
     md = kt.markdown(res)
     assert "| good | 6 |" in md and "Turn knob" in md and "paper: LaVA-Man" in md
@@ -67,7 +67,7 @@ def test_summary_separates_a_better_row_and_pairs_the_runs(tmp_path):
     kt.record_path(tmp_path, cells[-1]).unlink()
     res = kt.summarise(cells, tmp_path, "scratch", BC, PROTOCOL)
     assert res["rows"]["scratch"]["n_runs"] == 5 and res["rows"]["good"]["n_runs"] == 6
-    assert res["difference"]["good"]["n_runs"] == 5 and res["status"] == {"done": len(cells) - 1, "left": 1}
+    assert len(res["differences"]["good-scratch"]["runs"]) == 5 and res["status"] == {"done": len(cells) - 1, "left": 1}
 
 
 def test_a_record_of_other_settings_is_refused(tmp_path):

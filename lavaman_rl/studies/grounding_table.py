@@ -12,9 +12,9 @@ uses the image must clear.
 
 ``run_cell`` writes ``<records>/table3a/<backbone>/seed<s>.json``: the config, the backbone weights'
 SHA-256, every evaluation expression's IoU, clutter level and hit, the accuracy table, the machine and
-the wall time. ``summarise`` rebuilds the table from the records alone: per row the mean over seeds,
-with the seed-expression bootstrap of ``lavaman_rl.evaluate.study_stats`` (rliable), and each row's
-paired difference against the baseline row.
+the wall time. ``summarise`` rebuilds the table from the records alone in the shape of
+``lavaman_rl.evaluate.results`` (per row the mean over seeds with the seed-expression bootstrap of
+rliable, each row's paired difference against the baseline row).
 """
 
 from __future__ import annotations
@@ -24,11 +24,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from lavaman_rl import keys
-from lavaman_rl.evaluate import study_stats
+from lavaman_rl.evaluate import results
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies.replicates import read_record_as, weights_sha256
 
@@ -174,51 +173,26 @@ def run_cell_with(cell: GroundingCell, kwargs: dict) -> dict:
     return run_cell(cell, **kwargs)
 
 
-def _scores(recs: list[dict], level: str | None) -> np.ndarray:
-    """Hits × 100 of one row's seeds ``[R, 1, E]`` (``level``: one clutter level's expressions; None: all)."""
-    per_seed = [[100.0 * e["hit"] for e in r["expressions"] if level is None or LEVELS[e["clutter"]] == level]
-                for r in recs]
-    if len({len(s) for s in per_seed}) != 1:
-        raise ValueError("grounding records of one row score different numbers of expressions")
-    return np.asarray(per_seed, dtype=float)[:, None, :]
-
-
 def summarise(cell_list: list[GroundingCell], records: str | os.PathLike, baseline: str = "scratch",
               train: dict | None = None, data: dict | None = None) -> dict:
-    """``{rows: {row: {n_seeds, Minimum…Total: {mean, interval}}}, difference: {row: {delta, interval,
-    p_improvement}}, status: {done, left}}`` from the records alone (rows with every seed done)."""
-    by_row: dict[str, list] = {}
+    """The summary of :func:`lavaman_rl.evaluate.results.summarise` with the clutter levels as tasks
+    (rows = backbones, runs = seeds, hit × 100 per expression; the levels hold different numbers of
+    expressions, so a row's mean is over every expression: the Total) and ``status: {done, left}``,
+    from the records alone."""
+    entries, done = [], 0
     for c in cell_list:
-        by_row.setdefault(c.backbone, []).append((c, read_record(records, c, train, data)))
-    rows, done = {}, sum(rec is not None for pairs in by_row.values() for _, rec in pairs)
-    complete = {row: [r for _, r in pairs] for row, pairs in by_row.items() if all(r is not None for _, r in pairs)}
-    for row, recs in complete.items():
-        rows[row] = {"n_seeds": len(recs), "n_expressions": len(recs[0]["expressions"])}
-        for level in (*LEVELS, "Total"):
-            agg = study_stats.aggregate(_scores(recs, None if level == "Total" else level))
-            rows[row][level] = {"mean": agg["mean"], "interval": agg["mean_interval"]}
-    difference = {}
-    if baseline in complete:
-        for row, recs in complete.items():
-            if row != baseline and len(recs) == len(complete[baseline]):
-                d = study_stats.paired_difference(_scores(recs, None), _scores(complete[baseline], None))
-                difference[row] = {"delta": d["delta"], "interval": d["delta_interval"],
-                                   "p_improvement": d["p_improvement"]}
-    return {"rows": rows, "difference": difference, "baseline": baseline,
+        rec = read_record(records, c, train, data)
+        done += rec is not None
+        if rec is not None:
+            for k, level in enumerate(LEVELS):
+                entries.append((c.backbone, c.seed, level,
+                                [100.0 * e["hit"] for e in rec["expressions"] if e["clutter"] == k]))
+    return {**results.summarise(results.collect(entries, LEVELS), LEVELS, baseline),
             "status": {"done": done, "left": len(cell_list) - done}}
 
 
 def markdown(res: dict) -> str:
-    """Table 3(a)'s layout (accuracy at IoU ≥ 0.25, 0–1) with 95 % intervals, the paper's row beside."""
-    cols = [*LEVELS, "Total"]
-    fmt = lambda m, iv: f"{m / 100:.2f} [{iv[0] / 100:.2f}, {iv[1] / 100:.2f}]"  # noqa: E731
-    lines = ["| row | seeds | " + " | ".join(cols) + " |", "|---|---:|" + "---:|" * len(cols)]
-    for row, r in res["rows"].items():
-        lines.append(f"| {row} | {r['n_seeds']} | " + " | ".join(fmt(r[c]["mean"], r[c]["interval"]) for c in cols) + " |")
-    for row, d in res["difference"].items():
-        lines.append(f"| {row} − {res['baseline']} (Total, paired) | | | | | {d['delta'] / 100:+.2f} "
-                     f"[{d['interval'][0] / 100:+.2f}, {d['interval'][1] / 100:+.2f}], P(improvement) "
-                     f"{d['p_improvement']:.2f} |")
-    for row, vals in PAPER_TABLE3A.items():
-        lines.append(f"| paper: {row} (OCID-Ref, recorded) | | " + " | ".join(f"{vals[c]:.2f}" for c in cols) + " |")
-    return "\n".join(lines)
+    """Table 3(a)'s layout (accuracy at IoU ≥ 0.25, 0–1) with 95 % intervals, the paper's rows beside."""
+    paper = [f"| paper: {row} (OCID-Ref, recorded) | | " + " | ".join(f"{vals[c]:.2f}" for c in (*LEVELS, "Total")) + " |"
+             for row, vals in PAPER_TABLE3A.items()]
+    return results.markdown(res, results.fraction, runs="seeds", average="Total", extra=paper).rstrip("\n")

@@ -12,9 +12,8 @@ demonstrations' (``kitchen_demos.demo_seed``: below 50,000), so backbones compar
 ``run_cell`` writes ``<records>/table3b/<backbone>/<view>/seed<s>/<task>.json``: the cell, the backbone
 weights' SHA-256, the BC and protocol settings, the demonstrations' seeds, every val evaluation, the
 chosen step, every test episode, the machine and the wall times. ``summarise`` rebuilds the table from
-the records alone: a backbone's scores are ``[runs = views × seeds, tasks, episodes]`` for the run-episode
-bootstrap of ``lavaman_rl.evaluate.study_stats`` (rliable), and each row's paired difference against the
-baseline row.
+the records alone in the shape of ``lavaman_rl.evaluate.results`` (runs = views × seeds, the run-episode
+bootstrap of rliable), with each row's paired difference against the baseline row.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lavaman_rl.evaluate import study_stats
+from lavaman_rl.evaluate import results
 from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies.replicates import read_record_as, weights_sha256
 
@@ -163,46 +162,19 @@ def run_cell_with(cell: KitchenCell, kwargs: dict) -> dict:
     return run_cell(cell, **kwargs)
 
 
-def _scores(recs: dict, runs: list, tasks: list[str]) -> np.ndarray:
-    """Test successes × 100 ``[R, T, E]`` of one row (``recs``: ``{(run, task): record}``)."""
-    per = [[[100.0 * e["success"] for e in recs[(r, t)]["test"]] for t in tasks] for r in runs]
-    if len({len(e) for row in per for e in row}) != 1:
-        raise ValueError("kitchen records of one row hold different numbers of test episodes")
-    return np.asarray(per, dtype=float)
-
-
 def summarise(cell_list: list[KitchenCell], records: str | os.PathLike, baseline: str = "scratch",
               bc: dict | None = None, protocol: dict | None = None) -> dict:
-    """``{tasks, rows: {row: {n_runs, n_episodes, mean, interval, iqm, per_task: {task: {mean, interval}}}},
-    difference: {row: {delta, interval, per_task, p_improvement}}, status}`` from the records alone. A row
-    counts the (view, seed) runs it has for every task; a difference the runs both rows have (paired)."""
+    """The summary of :func:`lavaman_rl.evaluate.results.summarise` (rows = backbones, runs = ``<view>/seed<s>``,
+    test success × 100; a row counts the runs it has for every task, a difference the runs both rows
+    have) and ``status: {done, left}``, from the records alone."""
     tasks = list(dict.fromkeys(c.task for c in cell_list))
-    by_row: dict[str, dict] = {}
-    done = 0
+    entries, done = [], 0
     for c in cell_list:
         rec = read_record(records, c, bc, protocol)
         done += rec is not None
         if rec is not None:
-            by_row.setdefault(c.backbone, {})[(c.run, c.task)] = rec
-    complete = {row: sorted({r for r, _ in recs if all((r, t) in recs for t in tasks)})
-                for row, recs in by_row.items()}
-    rows = {}
-    for row, runs in complete.items():
-        if runs:
-            agg = study_stats.aggregate(_scores(by_row[row], runs, tasks))
-            rows[row] = {"n_runs": len(runs), "n_episodes": agg["n_episodes"], "mean": agg["mean"],
-                         "interval": agg["mean_interval"], "iqm": agg["iqm"], "iqm_interval": agg["iqm_interval"],
-                         "per_task": {t: p for t, p in zip(tasks, agg["per_task"])}}
-    difference = {}
-    for row in rows:
-        shared = [r for r in complete[row] if r in complete.get(baseline, [])]
-        if row != baseline and shared:
-            d = study_stats.paired_difference(_scores(by_row[row], shared, tasks),
-                                              _scores(by_row[baseline], shared, tasks))
-            difference[row] = {"n_runs": len(shared), "delta": d["delta"], "interval": d["delta_interval"],
-                               "per_task": {t: p for t, p in zip(tasks, d["per_task"])},
-                               "p_improvement": d["p_improvement"]}
-    return {"tasks": tasks, "rows": rows, "difference": difference, "baseline": baseline,
+            entries.append((c.backbone, f"{c.view}/seed{c.seed}", c.task, [100.0 * e["success"] for e in rec["test"]]))
+    return {**results.summarise(results.collect(entries, tasks), tasks, baseline),
             "status": {"done": done, "left": len(cell_list) - done}}
 
 
@@ -212,18 +184,6 @@ def markdown(res: dict) -> str:
     from lavaman_rl.evaluate.kitchen import PAPER_TABLE_3B, TABLE_COLUMNS
 
     tasks = res["tasks"]
-    fmt = lambda m, iv: f"{m:.1f} [{iv[0]:.1f}, {iv[1]:.1f}]"  # noqa: E731
-    lines = ["| row | runs | " + " | ".join(TABLE_COLUMNS[t] for t in tasks) + " | Average |",
-             "|---|---:|" + "---:|" * (len(tasks) + 1)]
-    for row, r in res["rows"].items():
-        lines.append(f"| {row} | {r['n_runs']} | " + " | ".join(fmt(r["per_task"][t]["mean"], r["per_task"][t]["interval"])
-                                                          for t in tasks) + f" | **{fmt(r['mean'], r['interval'])}** |")
-    for row, d in res["difference"].items():
-        cells_ = " | ".join(f"{d['per_task'][t]['delta']:+.1f} [{d['per_task'][t]['interval'][0]:+.1f}, "
-                            f"{d['per_task'][t]['interval'][1]:+.1f}]" for t in tasks)
-        lines.append(f"| {row} − {res['baseline']} (paired) | {d['n_runs']} | {cells_} | **{d['delta']:+.1f} "
-                     f"[{d['interval'][0]:+.1f}, {d['interval'][1]:+.1f}]**, P(improvement) {d['p_improvement']:.2f} |")
-    paper = [f"{PAPER_TABLE_3B[t]:.1f}" for t in tasks]
-    lines.append("| paper: LaVA-Man B/16 (max over evaluations, recorded) | | " + " | ".join(paper)
-                 + f" | {sum(PAPER_TABLE_3B[t] for t in tasks) / len(tasks):.1f} |")
-    return "\n".join(lines)
+    paper = ("| paper: LaVA-Man B/16 (max over evaluations, recorded) | | " + " | ".join(f"{PAPER_TABLE_3B[t]:.1f}" for t in tasks)
+             + f" | {sum(PAPER_TABLE_3B[t] for t in tasks) / len(tasks):.1f} |")
+    return results.markdown(res, results.percent, TABLE_COLUMNS, extra=[paper]).rstrip("\n")

@@ -29,8 +29,8 @@ import torch
 from tensordict import TensorDict
 
 from lavaman_rl import keys
-from lavaman_rl.evaluate import study_stats
-from lavaman_rl.evaluate.tables import format_score, write_json
+from lavaman_rl.evaluate import results, study_stats
+from lavaman_rl.evaluate.tables import write_json
 from lavaman_rl.studies.replicates import read_record_as, weights_sha256
 
 __all__ = ["VAL_SEED", "TEST_SEED", "METHODS", "BCCell", "cells", "demo_dir", "task_demos", "record_path",
@@ -316,69 +316,30 @@ def run_cell_with(cell: BCCell, kwargs: dict) -> dict:
 
 
 # -- summaries -----------------------------------------------------------------------------------------
-def _scores(recs: dict, method: str, n: int, tasks: list[str]) -> tuple[list[int], np.ndarray]:
-    """``(seeds, success × 100 [R, T, E])`` of a method at a budget: the seeds with a record of every task."""
-    by = {(c.task, c.seed): r for c, r in recs.items() if r is not None and c.method == method and c.n_demos == n}
-    seeds = sorted({s for (_, s) in by if all((t, s) in by for t in tasks)})
-    return seeds, np.asarray([[[100.0 * e["success"] for e in by[t, s]["test"]["episodes"]] for t in tasks] for s in seeds],
-                             dtype=np.float64)
-
-
 def summarise(recs: dict[BCCell, dict | None], tasks: list[str], pairs=(), reps: int = study_stats.REPS) -> dict:
-    """``{"budgets": {n: {"per_method": {method: {task: {"success", "interval", "episodes"}, "average",
-    "iqm", "seeds"}}, "lifts": [{"of", "over", "delta", "delta_interval", "p_improvement", ...}]}}}`` from the
-    records: rliable's stratified run-episode bootstrap with the BC seeds as runs; each ``(a, b)`` of
-    ``pairs`` that both ran compared paired by seed and test scene."""
+    """``{"tasks", "budgets": {n: summary}}`` from the records, a summary per budget in the shape of
+    :func:`lavaman_rl.evaluate.results.summarise` (rows = methods, runs = BC seeds, success × 100),
+    with each ``(a, b)`` of ``pairs`` that both ran compared paired by seed and test scene."""
     out: dict = {"tasks": list(tasks), "budgets": {}}
     for n in sorted({c.n_demos for c in recs}):
-        b: dict = {"per_method": {}, "lifts": []}
-        scores = {}
-        for m in dict.fromkeys(c.method for c in recs):
-            seeds, x = _scores(recs, m, n, tasks)
-            if not seeds:
-                continue
-            scores[m] = (seeds, x)
-            agg = study_stats.aggregate(x, reps)
-            b["per_method"][m] = {
-                **{t: {"success": pt["mean"], "interval": pt["interval"], "episodes": int(x.shape[0] * x.shape[2])}
-                   for t, pt in zip(tasks, agg["per_task"])},
-                "average": {"success": agg["mean"], "interval": agg["mean_interval"]},
-                "iqm": {"value": agg["iqm"], "interval": agg["iqm_interval"]}, "seeds": seeds}
-        for a, c in pairs:
-            if a not in scores or c not in scores:
-                continue
-            common = sorted(set(scores[a][0]) & set(scores[c][0]))
-            pick = lambda m: scores[m][1][[scores[m][0].index(s) for s in common]]  # noqa: E731
-            d = study_stats.paired_difference(pick(a), pick(c), reps)
-            b["lifts"].append({"of": a, "over": c, "seeds": common, "delta": d["delta"], "delta_interval": d["delta_interval"],
-                               "p_improvement": d["p_improvement"], "p_improvement_interval": d.get("p_improvement_interval"),
-                               "per_task": {t: {"delta": pt["delta"], "delta_interval": pt["interval"]}
-                                            for t, pt in zip(tasks, d["per_task"])}})
-        if b["per_method"]:
-            out["budgets"][str(n)] = b
+        entries = [(c.method, c.seed, c.task, [100.0 * e["success"] for e in r["test"]["episodes"]])
+                   for c, r in recs.items() if r is not None and c.n_demos == n]
+        summary = results.summarise(results.collect(entries, tasks), tasks, pairs=pairs, reps=reps)
+        if summary["rows"]:
+            out["budgets"][str(n)] = summary
     return out
 
 
 def results_table(res: dict, titles: dict[str, str] | None = None) -> str:
     """Markdown: per budget, a row per method (success % [95 % interval]) per task and on average, then
     each paired lift with P(improvement)."""
-    titles = titles or {}
-    tasks = res["tasks"]
     lines = []
     for n, b in res["budgets"].items():
-        head = ["method", *[titles.get(t, t) for t in tasks], "average"]
-        lines += [f"### {n} demonstrations per task", "", "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
-        for m, r in b["per_method"].items():
-            lines.append(f"| {m} ({len(r['seeds'])} seeds) | " + " | ".join(format_score(r[t]["success"], r[t]["interval"])
-                                                                     for t in tasks)
-                         + f" | {format_score(r['average']['success'], r['average']['interval'])} |")
-        for d in b["lifts"]:
-            lines.append(f"| {d['of']} − {d['over']} (paired, P(improvement) {d['p_improvement']:.2f}) | "
-                         + " | ".join(format_score(d["per_task"][t]["delta"], d["per_task"][t]["delta_interval"]) for t in tasks)
-                         + f" | {format_score(d['delta'], d['delta_interval'])} |")
-        eps = sorted({r[t]["episodes"] for r in b["per_method"].values() for t in tasks})
-        lines += ["", f"success % [95 % stratified run-episode bootstrap interval, BC seeds as runs (rliable)]; "
-                      f"{', '.join(map(str, eps))} test episodes per task and method", ""]
+        eps = sorted({e for r in b["rows"].values() for e in r["n_episodes"]})
+        lines += [f"### {n} demonstrations per task", "",
+                  results.markdown(b, results.percent, titles, runs="seeds", average="average"),
+                  f"success % [95 % stratified run-episode bootstrap interval, BC seeds as runs (rliable)]; "
+                  f"{', '.join(map(str, eps))} test episodes per task, seed and method", ""]
     return "\n".join(lines)
 
 
@@ -395,14 +356,15 @@ def plot_curve(res: dict, path: str | os.PathLike, titles: dict[str, str] | None
     titles = titles or {}
     panels = [*res["tasks"], "average"]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.0), squeeze=False)
-    methods = list(dict.fromkeys(m for b in res["budgets"].values() for m in b["per_method"]))
+    methods = list(dict.fromkeys(m for b in res["budgets"].values() for m in b["rows"]))
     for ax, p in zip(axes[0], panels):
         for m in methods:
-            pts = [(int(n), b["per_method"][m][p]) for n, b in res["budgets"].items() if m in b["per_method"]]
+            pts = [(int(n), b["rows"][m] if p == "average" else b["rows"][m]["per_task"][p])
+                   for n, b in res["budgets"].items() if m in b["rows"]]
             if not pts:
                 continue
             xs = [x for x, _ in pts]
-            ys = np.array([v["success"] for _, v in pts])
+            ys = np.array([v["mean"] for _, v in pts])
             lo = np.array([v["interval"][0] for _, v in pts])
             hi = np.array([v["interval"][1] for _, v in pts])
             ax.errorbar(xs, ys, yerr=[ys - lo, hi - ys], marker="o", capsize=3, label=m)
@@ -419,30 +381,6 @@ def plot_curve(res: dict, path: str | os.PathLike, titles: dict[str, str] | None
 
 def plot_success(res: dict, path: str | os.PathLike, titles: dict[str, str] | None = None) -> None:
     """PNG: bars of success (%) per task and on average at the largest budget, one per method, with intervals."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from lavaman_rl.atomic import save_figure
-
-    titles = titles or {}
     n = max(res["budgets"], key=int)
-    b = res["budgets"][n]["per_method"]
-    groups = [*res["tasks"], "average"]
-    fig, ax = plt.subplots(figsize=(1.6 * len(groups) + 1.5, 3.2))
-    width = 0.8 / max(1, len(b))
-    for j, (m, r) in enumerate(b.items()):
-        xs = [i + (j - (len(b) - 1) / 2) * width for i in range(len(groups))]
-        ys = [r[g]["success"] for g in groups]
-        err = [[y - r[g]["interval"][0] for g, y in zip(groups, ys)], [r[g]["interval"][1] - y for g, y in zip(groups, ys)]]
-        ax.bar(xs, ys, width, yerr=err, capsize=3, label=f"{m} ({len(r['seeds'])} seeds)")
-        for x, y in zip(xs, ys):
-            ax.text(x, y + 1.5, f"{y:.0f}", ha="center", va="bottom", fontsize=7)
-    ax.set_xticks(range(len(groups)), [titles.get(g, g) for g in groups])
-    ax.set_ylabel("test success (%)")
-    ax.set_ylim(0, 105)
-    ax.legend(fontsize=7)
-    ax.set_title(f"ManiSkill BC, {n} demonstrations per task (95 % run-episode intervals)", fontsize=9)
-    fig.tight_layout()
-    save_figure(fig, Path(path), dpi=100)
+    results.plot_bars(res["budgets"][n], path, "test success (%)", titles,
+                      title=f"ManiSkill BC, {n} demonstrations per task (95 % run-episode intervals; dots: one seed each)")
