@@ -46,7 +46,7 @@ def aggregate(cfg: DictConfig) -> dict:
                                "train")}
     write_json(res, records / "results.json")
     atomic_write_text(records / "table.md", lift_study.markdown(res))
-    if res["backbones"]:
+    if res["rows"]:
         lift_study.plot(res, records / "lift_study.png")
     return res
 

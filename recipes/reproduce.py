@@ -61,7 +61,7 @@ def aggregate(cfg: DictConfig) -> dict:
     write_json(res, out / "results.json")
     atomic_write_text(out / "table.md", reproduce.markdown(res))
     for n, b in res["budgets"].items():
-        if b["backbones"]:
+        if b["rows"]:
             lift_study.plot(b, out / f"table{cfg.table}_{n}demos.png")
     return res
 

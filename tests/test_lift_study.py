@@ -36,21 +36,21 @@ def _study(tmp_path, rates: dict, runs=3, seed=0):
 def test_better_backbone_shows_a_paired_lift_and_an_equal_one_does_not(tmp_path):
     cells = _study(tmp_path / "a", {"good": 0.8, "scratch": 0.4})
     res = lift_study.summarise(cells, tmp_path / "a", TASKS, reps=500)
-    d = res["lift"]["good"]
-    assert d["delta_interval"][0] > 20 and d["p_improvement"] > 0.9 and d["runs"] == [0, 1, 2]
+    d = res["differences"]["good-scratch"]
+    assert d["interval"][0] > 20 and d["p_improvement"] > 0.9 and d["runs"] == [0, 1, 2]
     assert res["targets"]["good"] == {"lift": True, "interval_above": True, "p_improvement": True, "runs": True}
     cells = _study(tmp_path / "b", {"same": 0.5, "scratch": 0.5}, seed=1)
-    d = lift_study.summarise(cells, tmp_path / "b", TASKS, reps=500)["lift"]["same"]
-    assert d["delta_interval"][0] < 0 < d["delta_interval"][1]
+    d = lift_study.summarise(cells, tmp_path / "b", TASKS, reps=500)["differences"]["same-scratch"]
+    assert d["interval"][0] < 0 < d["interval"][1]
     assert not lift_study.summarise(cells, tmp_path / "b", TASKS, reps=500)["targets"]["same"]["lift"]
 
 
 def test_a_comparison_between_two_pretrained_backbones_is_paired_and_tabulated(tmp_path):
     cells = _study(tmp_path, {"goal": 0.8, "mae": 0.5, "scratch": 0.4})
     res = lift_study.summarise(cells, tmp_path, TASKS, reps=500, compare=[("goal", "mae"), ("goal", "absent")])
-    assert list(res["differences"]) == ["goal-mae"]  # a pair naming a backbone without runs is left out
+    assert list(res["differences"]) == ["goal-scratch", "mae-scratch", "goal-mae"]  # a pair without runs is left out
     d = res["differences"]["goal-mae"]
-    assert d["delta_interval"][0] > 15 and d["p_improvement"] > 0.9 and d["runs"] == [0, 1, 2]
+    assert d["interval"][0] > 15 and d["p_improvement"] > 0.9 and d["runs"] == [0, 1, 2]
     assert "| goal − mae (paired) | 3 |" in lift_study.markdown(res)
 
 
@@ -58,8 +58,8 @@ def test_incomplete_runs_are_left_out_and_status_estimates_the_rest(tmp_path):
     cells = _study(tmp_path, {"good": 0.8, "scratch": 0.4})
     record_path(tmp_path, next(c for c in cells if c.backbone == "scratch" and c.run == 2 and c.task == "task-b")).unlink()
     res = lift_study.summarise(cells, tmp_path, TASKS, reps=200)
-    assert res["backbones"]["scratch"]["runs"] == [0, 1] and res["backbones"]["good"]["runs"] == [0, 1, 2]
-    assert res["lift"]["good"]["runs"] == [0, 1]  # paired: only the runs both have
+    assert res["rows"]["scratch"]["runs"] == [0, 1] and res["rows"]["good"]["runs"] == [0, 1, 2]
+    assert res["differences"]["good-scratch"]["runs"] == [0, 1]  # paired: only the runs both have
     st = lift_study.status(cells, tmp_path)
     assert (st["done"], st["left"]) == (len(cells) - 1, 1)
     assert st["estimate_s_left"] == pytest.approx(120.0)

@@ -71,14 +71,14 @@ def test_a_better_backbone_shows_a_paired_lift_from_the_records_alone(tmp_path):
     cells = _table(tmp_path, {"shipped": 0.8, "scratch": 0.4})
     res = reproduce.summarise(cells, tmp_path, reps=300)
     b10 = res["budgets"]["10"]
-    assert b10["backbones"]["shipped"]["runs"] == [0, 1, 2] and res["budgets"]["100"]["backbones"]["shipped"]["runs"] == [0]
-    d = b10["lift"]["shipped"]
-    assert d["delta_interval"][0] > 20 and d["p_improvement"] > 0.9
+    assert b10["rows"]["shipped"]["runs"] == [0, 1, 2] and res["budgets"]["100"]["rows"]["shipped"]["runs"] == [0]
+    d = b10["differences"]["shipped-scratch"]
+    assert d["interval"][0] > 20 and d["p_improvement"] > 0.9
     md = reproduce.markdown(res)
     assert "paper: LaVA-Man" in md and "gap: shipped − paper LaVA-Man" in md and "Packing obj-inter-seq" in md
     same = _table(tmp_path / "same", {"shipped": 0.5, "scratch": 0.5}, seed=1)
-    d = reproduce.summarise(same, tmp_path / "same", reps=300)["budgets"]["10"]["lift"]["shipped"]
-    assert d["delta_interval"][0] < 0 < d["delta_interval"][1]
+    d = reproduce.summarise(same, tmp_path / "same", reps=300)["budgets"]["10"]["differences"]["shipped-scratch"]
+    assert d["interval"][0] < 0 < d["interval"][1]
 
 
 def test_status_of_a_half_finished_table_and_records_of_other_settings(tmp_path):
@@ -90,7 +90,7 @@ def test_status_of_a_half_finished_table_and_records_of_other_settings(tmp_path)
     assert (st["done"], st["left"]) == (len(cells) - len(gone), len(gone))
     assert st["estimate_s_left"] == pytest.approx(720.0 * len(gone))  # the done cells' mean wall time
     res = reproduce.summarise(cells, tmp_path, reps=200)
-    assert res["budgets"]["10"]["lift"]["shipped"]["runs"] == [0, 1] and not res["budgets"]["100"]["backbones"]
+    assert res["budgets"]["10"]["differences"]["shipped-scratch"]["runs"] == [0, 1] and not res["budgets"]["100"]["rows"]
     c = cells[0]
     assert reproduce.read_record(tmp_path, c, {"map_stride": 2}, {"preset": "tiny"}) is not None
     with pytest.raises(ValueError, match="other train settings"):

@@ -234,26 +234,29 @@ def summarise(variants: list[Variant], tasks: list[str], precs: dict[str, dict |
             by_variant.setdefault(variant_of(c), {})[c.task, c.run] = rec
     kw = {} if reps is None else {"reps": reps}
     ft = lift_study.summarise_records(by_variant, [v.name for v in variants], tasks, BASE, **kw)
-    results = {}
+    variant_results = {}
     for v in variants:
         p = precs.get(v.name)
         if p is None:
-            results[v.name] = None
+            variant_results[v.name] = None
             continue
-        b = ft["backbones"].get(v.name)
+        b = ft["rows"].get(v.name)
         n_test = len(next(iter(by_variant[v.name].values()))["test"]["episodes"]) if b else 0
-        results[v.name] = {
+        variant_results[v.name] = {
             "mask_ratio": float(p["settings"]["pretrain"]["mask_ratio"]), "switches": p["switches"],
             "pretrain": {**p["pretrain"], "weights_sha256": p["weights"]["sha256"], "wall_s": p["wall_s"]},
             "pretext": p["pretext"]["heldout"],
             "finetune": None if b is None else {
                 "n_demos": next(iter(by_variant[v.name].values()))["cell"]["n_demos"], "runs": b["runs"],
-                "tasks": {t: {"score": pt["mean"], "score_interval": pt["interval"], "n_episodes": len(b["runs"]) * n_test}
-                          for t, pt in zip(tasks, b["per_task"])},
-                "average": {"score": b["mean"], "score_interval": b["mean_interval"], "iqm": b["iqm"],
+                "tasks": {t: {"score": b["per_task"][t]["mean"], "score_interval": b["per_task"][t]["interval"],
+                              "n_episodes": len(b["runs"]) * n_test} for t in tasks},
+                "average": {"score": b["mean"], "score_interval": b["interval"], "iqm": b["iqm"],
                             "iqm_interval": b["iqm_interval"]}},
         }
-    res = aggregate(results, variants, tasks, lifts=ft["lift"])
+    lifts = {d["of"]: {"delta": d["delta"], "delta_interval": d["interval"], "p_improvement": d["p_improvement"],
+                       "p_improvement_interval": d["p_improvement_interval"], "runs": d["runs"]}
+             for d in ft["differences"].values() if d["over"] == BASE}  # the ablation table's lift fields
+    res = aggregate(variant_results, variants, tasks, lifts=lifts)
     res["pretext_heldout_inter"] = {v: (p["pretext"].get("heldout_inter") if p else None) for v, p in precs.items()}
     res["finetune_statistics"] = ft
     return res

@@ -26,7 +26,7 @@ from pathlib import Path
 from lavaman_rl.core.checkpoint import list_checkpoints
 from lavaman_rl.core.precision import autocast_dtype, machine_info
 from lavaman_rl.data.demos import DemoStore
-from lavaman_rl.evaluate import study_stats
+from lavaman_rl.evaluate import results, study_stats
 from lavaman_rl.evaluate.tables import OOPP_TASKS, RAVENS_TASKS, write_json
 from lavaman_rl.studies.lift_study import summarise_records
 from lavaman_rl.studies.replicates import (best_checkpoint, cell_config, read_checked_record, study_status,
@@ -243,45 +243,24 @@ def summarise(cells_: list[TableCell], records: str | os.PathLike, baseline: str
     return out
 
 
-def _reward(score: float, ci=None) -> str:
-    """A score (total reward × 100) as the paper prints it: mean reward 0–1, with its interval."""
-    txt = f"{score / 100:.2f}"
-    return txt + (f" [{ci[0] / 100:.2f}, {ci[1] / 100:.2f}]" if ci is not None else "")
-
-
 def markdown(res: dict, labels: dict[str, str] | None = None) -> str:
     """Per budget: each backbone's mean reward per task and on average (95 % run-episode intervals),
     its paired difference to the baseline, then the paper's rows and the gap of each backbone to the
     paper row it corresponds to (``Target.paper_row``)."""
     labels = labels or {}
     tgt = target(res["table"])
-    cols = [RAVENS_TASKS.get(t) or OOPP_TASKS.get(t) or t for t in tgt.tasks]
-    head = "| row | runs | " + " | ".join(cols) + " | Average |"
-    rule = "|---|---:|" + "---:|" * (len(cols) + 1)
+    columns = {t: RAVENS_TASKS.get(t) or OOPP_TASKS.get(t) or t for t in tgt.tasks}
     out = [f"## {res['title']}\n"]
     for n, b in res["budgets"].items():
-        out += [f"### {n} demonstrations per training task\n", head, rule]
-        for name, a in b["backbones"].items():
-            out.append(f"| {labels.get(name, name)} | {len(a['runs'])} | "
-                       + " | ".join(_reward(t["mean"], t["interval"]) for t in a["per_task"])
-                       + f" | **{_reward(a['mean'], a['mean_interval'])}** |")
-        for name, d in b["lift"].items():
-            out.append(f"| {labels.get(name, name)} − {labels.get(b['baseline'], b['baseline'])} (paired) | "
-                       f"{len(d['runs'])} | " + " | ".join(f"{t['delta'] / 100:+.2f}" for t in d["per_task"])
-                       + f" | **{d['delta'] / 100:+.2f} [{d['delta_interval'][0] / 100:+.2f}, "
-                       f"{d['delta_interval'][1] / 100:+.2f}]**, P(improvement) {d['p_improvement']:.2f} |")
-        for row, vals in tgt.paper.items():
-            out.append(f"| paper: {row} | – | " + " | ".join(f"{v:.2f}" for v in vals[:-1]) + f" | {vals[-1]:.2f} |")
-        for name, a in b["backbones"].items():
-            row = tgt.paper_row.get(name)
-            if row is None:
+        extra = [f"| paper: {row} | – | " + " | ".join(f"{v:.2f}" for v in vals[:-1]) + f" | {vals[-1]:.2f} |"
+                 for row, vals in tgt.paper.items()]
+        for name, a in b["rows"].items():
+            if (row := tgt.paper_row.get(name)) is None:
                 continue
-            paper = tgt.paper[row]
-            ours = [t["mean"] / 100 for t in a["per_task"]] + [a["mean"] / 100]
-            out.append(f"| gap: {labels.get(name, name)} − paper {row} | – | "
-                       + " | ".join(f"{o - p:+.2f}" for o, p in zip(ours[:-1], paper[:-1]))
-                       + f" | {ours[-1] - paper[-1]:+.2f} |")
-        out.append("")
+            ours = [a["per_task"][t]["mean"] / 100 for t in tgt.tasks] + [a["mean"] / 100]
+            extra.append(f"| gap: {labels.get(name, name)} − paper {row} | – | "
+                         + " | ".join(f"{o - p:+.2f}" for o, p in zip(ours, tgt.paper[row])) + " |")
+        out += [f"### {n} demonstrations per training task\n", results.markdown(b, results.fraction, columns, labels, extra=extra)]
     return "\n".join(out)
 
 
