@@ -129,7 +129,7 @@ def grounding(cfg: DictConfig) -> None:
     write_json(res, out / "results.json")
     atomic_write_text(out / "table.md", grounding_table.markdown(res) + "\n")
     if res["rows"]:
-        results.plot_bars(res, out / "table3a.png", "accuracy at IoU ≥ 0.25", scale=0.01,
+        results.plot_bars(res, out / "table3a.png", "accuracy at IoU ≥ 0.25", scale=0.01, average="Total",
                           title="Table 3a (simulated OCID-style scenes): 95 % seed-expression intervals; dots: one seed each")
     print(grounding_table.markdown(res))
 

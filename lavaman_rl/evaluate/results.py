@@ -154,8 +154,10 @@ def markdown(summary: dict, fmt: Callable = percent, columns: dict[str, str] | N
 
 
 def plot_bars(summary: dict, path: str | os.PathLike, ylabel: str, columns: dict[str, str] | None = None,
-              labels: dict[str, str] | None = None, title: str = "", scale: float = 1.0) -> None:
-    """PNG: per task and on average, a bar per row (its mean with the 95 % interval) and a dot per run."""
+              labels: dict[str, str] | None = None, title: str = "", scale: float = 1.0,
+              average: str = "average") -> None:
+    """PNG: per task and on average (the group named ``average``), a bar per row (its mean with the
+    95 % interval) and a dot per run; values times ``scale``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -165,7 +167,7 @@ def plot_bars(summary: dict, path: str | os.PathLike, ylabel: str, columns: dict
 
     columns, labels = columns or {}, labels or {}
     tasks = summary["tasks"]
-    groups = [columns.get(t, t) for t in tasks] + ["average"]
+    groups = [columns.get(t, t) for t in tasks] + [average]
     rows = summary["rows"]
     fig, ax = plt.subplots(figsize=(1.7 * len(groups) + 2, 3.6))
     width = 0.8 / max(1, len(rows))
