@@ -83,6 +83,7 @@ def summarise(scores: Scores, tasks: Sequence[str], baseline: str | None = None,
     difference of each row against ``baseline`` and of each ``(a, b)`` of ``pairs``, where both ran."""
     tasks = list(tasks)
     out: dict = {"tasks": tasks, "baseline": baseline, "rows": {}, "differences": {}}
+    stacked: dict[str, list[np.ndarray]] = {}  # row -> per task [R, 1, E_t], runs in the row's order
     for row, runs in scores.items():
         for r, per in runs.items():
             if len(per) != len(tasks):
@@ -91,6 +92,7 @@ def summarise(scores: Scores, tasks: Sequence[str], baseline: str | None = None,
         if not ids:
             continue
         per_task = _stack(runs, ids, len(tasks), row)
+        stacked[row] = per_task
         agg = study_stats.aggregate(_whole(per_task), reps)
         intervals = _task_intervals(agg, per_task, reps)
         out["rows"][row] = {
@@ -105,7 +107,8 @@ def summarise(scores: Scores, tasks: Sequence[str], baseline: str | None = None,
         shared = [r for r in out["rows"][a]["runs"] if r in out["rows"][b]["runs"]]
         if not shared:
             continue
-        xa, xb = _stack(scores[a], shared, len(tasks), a), _stack(scores[b], shared, len(tasks), b)
+        pick = lambda row: [x[[out["rows"][row]["runs"].index(r) for r in shared]] for x in stacked[row]]  # noqa: E731
+        xa, xb = pick(a), pick(b)
         for t, u, v in zip(tasks, xa, xb):
             if u.shape != v.shape:
                 raise ValueError(f"rows {a!r} and {b!r} hold {u.shape[2]} and {v.shape[2]} episodes of {t!r}: not paired")

@@ -29,7 +29,7 @@ from ..pretrained import CONFIG_NAME, Pretrained, read_weights
 from ..vit import attend
 
 __all__ = ["BoxHead", "TokenBoxHead", "HEAD_KINDS", "make_box_head", "make_token_box_head", "make_grounding_head",
-           "save_box_head", "load_box_head", "box_iou", "giou_loss"]
+           "save_box_head", "load_box_head", "box_iou", "box_loss", "giou_loss"]
 
 
 class BoxHead(Pretrained, nn.Module):
@@ -72,9 +72,8 @@ class BoxHead(Pretrained, nn.Module):
 
     @staticmethod
     def loss(td, giou_weight: float = 1.0) -> torch.Tensor:
-        """L1 + ``giou_weight`` · (1 − GIoU) of ``GROUNDING_PRED`` against ``GROUNDING_BOX``."""
-        pred, target = td.get(keys.GROUNDING_PRED), td.get(keys.GROUNDING_BOX)
-        return nn.functional.l1_loss(pred, target) + giou_weight * giou_loss(pred, target)
+        """:func:`box_loss` of ``GROUNDING_PRED`` against ``GROUNDING_BOX``."""
+        return box_loss(td.get(keys.GROUNDING_PRED), td.get(keys.GROUNDING_BOX), giou_weight)
 
 
 class TokenBoxHead(Pretrained, nn.Module):
@@ -139,8 +138,7 @@ class TokenBoxHead(Pretrained, nn.Module):
         target = td.get(keys.GROUNDING_BOX)
         token = self.target_token(target)
         proposal = td.get(keys.GROUNDING_TOKEN_BOXES)[torch.arange(len(token), device=token.device), token]
-        return (nn.functional.cross_entropy(td.get(keys.GROUNDING_TOKEN_LOGITS), token)
-                + nn.functional.l1_loss(proposal, target) + giou_weight * giou_loss(proposal, target))
+        return nn.functional.cross_entropy(td.get(keys.GROUNDING_TOKEN_LOGITS), token) + box_loss(proposal, target, giou_weight)
 
 
 HEAD_KINDS = {"pool": BoxHead, "token": TokenBoxHead}
@@ -201,6 +199,11 @@ def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     inter = (rb - lt).clamp_min(0).prod(-1)
     area = lambda x: (x[..., 2:] - x[..., :2]).clamp_min(0).prod(-1)  # noqa: E731
     return inter / (area(a) + area(b) - inter).clamp_min(1e-9)
+
+
+def box_loss(pred: torch.Tensor, target: torch.Tensor, giou_weight: float = 1.0) -> torch.Tensor:
+    """L1 + ``giou_weight`` · (1 − GIoU) of matching boxes ``[B, 4]`` (normalised xyxy)."""
+    return nn.functional.l1_loss(pred, target) + giou_weight * giou_loss(pred, target)
 
 
 def giou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
